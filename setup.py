@@ -1,0 +1,30 @@
+"""mv_bench: a multiview robot-manipulation benchmark on robosuite, MuJoCo and robomimic.
+
+Every dependency that has broken this stack is pinned here, and only here.
+"""
+from setuptools import find_packages, setup
+
+# The stack measured to work together (see README, "Why these pins").
+PINNED = [
+    "robosuite==1.5.2",  # robot/base API we build on
+    "mujoco==3.3.7",  # mujoco 4.x makes robosuite 1.5.2 assert on joint types at reset
+    "robomimic==0.3.0",  # only release on PyPI; adapted by mv_bench.compat.robomimic
+    "torch==2.14.1",  # lies on this machine's disk; any other version pulls gigabytes
+    "torchvision==0.29.1",  # matching torchvision (robomimic imports it)
+    "numpy==1.26.4",  # robosuite 1.5.2 / numba settle on numpy 1.26
+]
+
+setup(
+    name="mv_bench",
+    version="0.1.0",
+    description="Multiview manipulation benchmark: mobile-base robots, arc-sampled views, robomimic pipelines",
+    python_requires=">=3.11,<3.12",
+    packages=find_packages(include=["mv_bench", "mv_bench.*"]),
+    package_data={"mv_bench": ["robots/assets/*.xml", "robots/assets/meshes/*.stl", "robots/assets/meshes/*.obj"]},
+    include_package_data=True,
+    install_requires=PINNED + ["h5py", "imageio", "tqdm"],
+    extras_require={
+        "test": ["pytest"],
+    },
+    entry_points={"console_scripts": ["mv-bench=mv_bench.cli:main"]},
+)
