@@ -20,7 +20,14 @@ setup(
     description="Multiview manipulation benchmark: mobile-base robots, arc-sampled views, robomimic pipelines",
     python_requires=">=3.11,<3.12",
     packages=find_packages(include=["mv_bench", "mv_bench.*"]),
-    package_data={"mv_bench": ["robots/assets/*.xml", "robots/assets/meshes/*.stl", "robots/assets/meshes/*.obj"]},
+    package_data={
+        "mv_bench": [
+            "robots/assets/*.xml",
+            "robots/assets/*.json",
+            "robots/assets/meshes/*.stl",
+            "tasks/assets/*.xml",
+        ]
+    },
     include_package_data=True,
     install_requires=PINNED + ["h5py", "imageio", "tqdm"],
     extras_require={

@@ -13,3 +13,6 @@ if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 __version__ = "0.1.0"
+
+from mv_bench.robots import mv_panda  # noqa: E402,F401  (registers MVPanda with robosuite)
+from mv_bench import tasks  # noqa: E402,F401  (registers the MV* tasks with robosuite)

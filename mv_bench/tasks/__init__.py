@@ -1,0 +1,33 @@
+"""The mv_bench tasks. Importing this package registers them with robosuite.
+
+Each task exists in two variants with identical observation and action spaces,
+``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
+"""
+from mv_bench.tasks.base import VIEWS, MVEnv
+
+#: short task name (CLI, configs) -> robosuite env name
+TASKS = {}
+
+
+class UnknownTaskError(ValueError):
+    """A task name that mv_bench does not know."""
+
+
+def env_name(task: str) -> str:
+    """The robosuite env name of a task given by its short name (``"door"``) or its env
+    name (``"MVDoor"``)."""
+    if task in TASKS:
+        return TASKS[task]
+    if task in TASKS.values():
+        return task
+    raise UnknownTaskError(f"unknown task {task!r}; known tasks: {', '.join(sorted(TASKS))}")
+
+
+def make_env(task: str, view: str = "multiview", **kwargs):
+    """``robosuite.make`` for an mv_bench task, with the MVPanda robot."""
+    import robosuite
+
+    return robosuite.make(env_name(task), robots="MVPanda", view=view, **kwargs)
+
+
+__all__ = ["TASKS", "VIEWS", "MVEnv", "UnknownTaskError", "env_name", "make_env"]

@@ -1,0 +1,26 @@
+# The two set-up commands of the README. Each creates .venv if it is missing and installs
+# the pinned stack (setup.py) into it; nothing else is installed by hand.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export MUJOCO_GL ?= egl
+
+.PHONY: quickstart test bench
+
+$(VENV)/.installed: setup.py
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $@
+
+## quickstart: the main job (the benchmark's quick suite as it stands today)
+quickstart: $(VENV)/.installed
+	$(VENV)/bin/mv-bench quickstart
+
+## test: the test suite (long simulations are behind the `slow` marker)
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+## bench: the speed benchmarks (ratios against stock robosuite, measured in the same run)
+bench: $(VENV)/.installed
+	$(PY) benchmarks/step_throughput.py

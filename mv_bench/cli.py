@@ -1,0 +1,117 @@
+"""The ``mv-bench`` command line.
+
+    mv-bench quickstart                 # the main job, as far as the pipeline exists today
+    mv-bench tasks                      # list the tasks
+    mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
+
+Bad input (an unknown task, a bad value) gets a one-line error and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+#: yaw offsets (radians) of the three views that render-views shows: both ends and the
+#: middle of the multiview range (-3pi/16, pi/16)
+DEFAULT_YAWS = (-0.59, -0.2, 0.196)
+
+
+def _tasks(names):
+    from mv_bench.tasks import TASKS, env_name
+
+    names = names or sorted(TASKS)
+    for name in names:
+        env_name(name)  # raises UnknownTaskError with the list of known tasks
+    return names
+
+
+def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
+    """Save basecam images of each task at each base yaw offset (noise off), at the
+    policy's 64x48 and upscaled for people, plus one montage per task. Returns the paths."""
+    import imageio
+    import numpy as np
+
+    from mv_bench.tasks import make_env
+
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    for task in tasks:
+        row = []
+        for yaw in yaws:
+            env = make_env(task, view="fixed", base_yaw_range=(yaw, yaw), seed=0)
+            obs = env.reset()
+            big, _ = env.render_basecam(*size)
+            env.close()
+            stem = os.path.join(out_dir, f"{task}_yaw{yaw:+.2f}")
+            imageio.imwrite(stem + "_64x48.png", obs["basecam_image"])
+            imageio.imwrite(stem + ".png", big)
+            written += [stem + "_64x48.png", stem + ".png"]
+            row.append(big)
+        montage = os.path.join(out_dir, f"{task}_views.png")
+        imageio.imwrite(montage, np.concatenate(row, axis=1))
+        written.append(montage)
+    return written
+
+
+def quickstart(out_dir: str, steps: int = 30) -> None:
+    """Build every task in both views, run a short random rollout, report the measured
+    step rates and save the views. Training and evaluation join this job as the
+    benchmark harness lands; nothing here is a policy result."""
+    import numpy as np
+
+    from mv_bench.tasks import TASKS, VIEWS, make_env
+
+    print("mv-bench quickstart: environments (policy training/evaluation are not part of this build yet)")
+    print(f"{'task':18s}{'view':11s}{'obs keys':>9s}{'act dim':>9s}{'steps/s':>10s}")
+    for task in sorted(TASKS):
+        for view in VIEWS:
+            env = make_env(task, view=view, seed=0)
+            obs = env.reset()
+            rng = np.random.default_rng(0)
+            low, high = env.action_spec
+            start = time.perf_counter()
+            for _ in range(steps):
+                _, _, done, _ = env.step(rng.uniform(low, high))
+                if done:
+                    env.reset()
+            rate = steps / (time.perf_counter() - start)
+            print(f"{task:18s}{view:11s}{len(obs):9d}{env.action_dim:9d}{rate:10.1f}")
+            env.close()
+    paths = render_views(sorted(TASKS), DEFAULT_YAWS, os.path.join(out_dir, "views"))
+    print(f"views: {len(paths)} images in {os.path.join(out_dir, 'views')}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("quickstart", help="the main job (quick suite)")
+    p.add_argument("--out", default="results/quickstart", help="output folder")
+    sub.add_parser("tasks", help="list the tasks")
+    p = sub.add_parser("render-views", help="save base-camera images of tasks at several base yaws")
+    p.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
+    p.add_argument("--yaws", nargs="*", type=float, default=list(DEFAULT_YAWS), help="base yaw offsets, radians")
+    p.add_argument("--out", default="docs/views", help="output folder")
+    args = parser.parse_args(argv)
+
+    import mv_bench  # noqa: F401  (registers robot and tasks)
+    from mv_bench.tasks import TASKS, UnknownTaskError
+
+    try:
+        if args.command == "quickstart":
+            quickstart(args.out)
+        elif args.command == "tasks":
+            for name in sorted(TASKS):
+                print(f"{name:18s}{TASKS[name]}")
+        elif args.command == "render-views":
+            for path in render_views(_tasks(args.tasks), args.yaws, args.out):
+                print(path)
+    except UnknownTaskError as err:
+        print(f"mv-bench: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
