@@ -1,0 +1,347 @@
+"""MVPanda: a Franka Panda arm and gripper on a mobile base that carries an RGB-D camera.
+
+Frames (all right-handed, metres and radians):
+  * W, the world: z up.
+  * B, the base frame: the body ``mobilebase0_base``, origin on the floor under the arm,
+    x forward, z up. Its pose in W is planar, (x, y, yaw), held in the three
+    ``*_joint_mobile_*`` joints, so it lives in the simulator state (``sim.get_state()``, robomimic's ``reset_to``).
+  * C, the camera's optical frame (OpenCV convention: z along the optical axis, x right,
+    y down). MuJoCo's own camera frame looks along -z with y up; see
+    ``mv_bench.robots.camera.MUJOCO_TO_OPTICAL``.
+
+The base is placed at each reset (``MVPandaRobot.set_base_pose``) and then held still by
+heavy, implicitly integrated joint damping plus dry friction; it has no actuators, so
+the action space is the arm's (end-effector velocity in B) plus the gripper.
+
+Rendering is the hot path (a 64x48 RGB-D image every control step), so the arm and the
+gripper use the low-poly visual meshes in ``assets/meshes`` (made once by
+``scripts/make_lowpoly_meshes.py``) instead of robosuite's ~345k-vertex visual meshes.
+"""
+from __future__ import annotations
+
+import os
+from copy import deepcopy
+
+import numpy as np
+from robosuite.controllers import load_composite_controller_config
+from robosuite.models.bases import register_base
+from robosuite.models.bases.mobile_base_model import MobileBaseModel
+from robosuite.models.grippers import register_gripper
+from robosuite.models.grippers.panda_gripper import PandaGripper
+from robosuite.models.robots.manipulators.manipulator_model import ManipulatorModel
+from robosuite.robots import ROBOT_CLASS_MAPPING
+from robosuite.robots.fixed_base_robot import FixedBaseRobot
+from robosuite.utils.mjcf_utils import array_to_string, find_elements, new_element, xml_path_completion
+
+from mv_bench.robots import camera as cam
+from mv_bench.robots.fast_osc import use_fast_osc
+from mv_bench.robots.placement import BasePose
+
+ASSETS = os.path.join(os.path.dirname(__file__), "assets")
+MESHES = os.path.join(ASSETS, "meshes")
+
+# --- The base camera -------------------------------------------------------------------
+CAMERA_NAME = "basecam"  # robosuite prefixes it: "mobilebase0_basecam"
+CAMERA_WIDTH = 64
+CAMERA_HEIGHT = 48
+# Vertical field of view, degrees. The paper's RealSense D435 colour stream is ~42 deg
+# vertical at the native aspect; the design card asks for 70 deg unless there is a reason.
+# Reason: at 64x48 a 70 deg view of a workspace ~0.9 m away gives a 4 cm block about two
+# pixels; 60 deg still frames the arm's whole reach around the workspace centre (about
+# 1.0 x 0.8 m at that distance) and makes objects ~25% larger.
+CAMERA_FOVY_DEG = 60.0
+# Camera centre and the point it looks at, in B (metres). Mounted on a mast and bracket
+# beside and to the left of the arm, as on the paper's platform ("already at an angle to the left"),
+# high enough that the arm's elbow does not hide the workspace.
+CAMERA_MOUNT_POS_B = np.array([0.05, 0.45, 1.55])
+CAMERA_TARGET_B = np.array([0.55, 0.0, 0.85])
+# Depth normalisation range (metres along the optical axis): basecam_depth = (z - near) / (far - near).
+DEPTH_NEAR = 0.1
+DEPTH_FAR = 2.0
+
+# Height of the arm's mounting flange (link0) above the floor, in B.
+ARM_MOUNT_HEIGHT = 0.85
+_CHASSIS_TOP = 0.30  # see assets/mv_mobile_base.xml
+_MAST_Y = 0.24
+
+# Low-poly visuals: body name (unprefixed) -> (mesh file in assets/meshes, rgba).
+_ARM_WHITE = "0.92 0.92 0.92 1"
+_ARM_GREY = "0.30 0.30 0.32 1"
+LOWPOLY_ARM = {
+    "link0": ("panda_link0.stl", _ARM_WHITE),
+    "link1": ("panda_link1.stl", _ARM_WHITE),
+    "link2": ("panda_link2.stl", _ARM_WHITE),
+    "link3": ("panda_link3.stl", _ARM_WHITE),
+    "link4": ("panda_link4.stl", _ARM_WHITE),
+    "link5": ("panda_link5.stl", _ARM_WHITE),
+    "link6": ("panda_link6.stl", _ARM_WHITE),
+    "link7": ("panda_link7.stl", _ARM_GREY),
+}
+# The gripper's visual geoms, by unprefixed geom name. The fingers are dark against the
+# white hand so that the gripper opening is visible at 64x48.
+LOWPOLY_GRIPPER = {
+    "hand_visual": ("panda_hand.stl", "0.95 0.95 0.95 1"),
+    "finger1_visual": ("panda_finger.stl", "0.10 0.10 0.12 1"),
+    "finger2_visual": ("panda_finger.stl", "0.10 0.10 0.12 1"),
+}
+
+
+def look_at_xyaxes(position: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """MuJoCo ``xyaxes`` (camera x right, camera y up, in the parent frame) for a camera at
+    ``position`` looking at ``target``; MuJoCo cameras look along their -z axis."""
+    forward = np.asarray(target, float) - np.asarray(position, float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(right, forward)
+    return np.concatenate([right, cam_up])
+
+
+def camera_pose_in_base() -> np.ndarray:
+    """T_BC: the camera's optical frame in the base frame B, a 4x4 homogeneous transform."""
+    xyaxes = look_at_xyaxes(CAMERA_MOUNT_POS_B, CAMERA_TARGET_B)
+    x, y = xyaxes[:3], xyaxes[3:]
+    R_mujoco = np.stack([x, y, np.cross(x, y)], axis=1)
+    T = np.eye(4)
+    T[:3, :3] = R_mujoco @ cam.MUJOCO_TO_OPTICAL
+    T[:3, 3] = CAMERA_MOUNT_POS_B
+    return T
+
+
+def camera_intrinsics() -> np.ndarray:
+    """3x3 pinhole matrix of the base camera (pixels; u right, v down)."""
+    return cam.camera_intrinsics(CAMERA_WIDTH, CAMERA_HEIGHT, CAMERA_FOVY_DEG)
+
+
+# --- Models (XML) ----------------------------------------------------------------------
+@register_base
+class MVMobileBase(MobileBaseModel):
+    """The mobile base: chassis, arm column and camera mast, on four unactuated joints
+    (x, y, z slides and a yaw hinge) that hold the pose set at reset."""
+
+    def __init__(self, idn=0):
+        super().__init__(os.path.join(ASSETS, "mv_mobile_base.xml"), idn=idn)
+        mount = find_elements(self.worldbody, "body", {"name": self.correct_naming("camera_mount")}, return_first=True)
+        mount.set("pos", array_to_string(CAMERA_MOUNT_POS_B))
+        camera = find_elements(self.worldbody, "camera", {"name": self.correct_naming(CAMERA_NAME)}, return_first=True)
+        camera.set("xyaxes", array_to_string(look_at_xyaxes(CAMERA_MOUNT_POS_B, CAMERA_TARGET_B)))
+        camera.set("fovy", str(CAMERA_FOVY_DEG))
+        # The mast rises from the chassis' left edge; a bracket reaches out to the camera.
+        x, y, z = CAMERA_MOUNT_POS_B
+        mast = find_elements(self.worldbody, "geom", {"name": self.correct_naming("mast_vis")}, return_first=True)
+        mast.set("pos", array_to_string(np.array([x, _MAST_Y, (_CHASSIS_TOP + z) / 2])))
+        mast.set("size", array_to_string(np.array([0.02, 0.02, (z - _CHASSIS_TOP) / 2])))
+        bracket = find_elements(self.worldbody, "geom", {"name": self.correct_naming("bracket_vis")}, return_first=True)
+        bracket.set("pos", array_to_string(np.array([x, (_MAST_Y + y) / 2, z + 0.03])))
+        bracket.set("size", array_to_string(np.array([0.015, abs(y - _MAST_Y) / 2 + 0.02, 0.01])))
+        support = find_elements(self.worldbody, "body", {"name": self.correct_naming("support")}, return_first=True)
+        support.set("pos", array_to_string(np.array([0.0, 0.0, ARM_MOUNT_HEIGHT])))
+
+    @property
+    def top_offset(self):
+        return np.array((0.0, 0.0, ARM_MOUNT_HEIGHT))
+
+    @property
+    def horizontal_radius(self):
+        return 0.45
+
+
+def _swap_visual_meshes(model, targets: dict, by: str) -> None:
+    """Replace the visual mesh geoms of ``model`` with one low-poly mesh each.
+
+    ``by="body"``: ``targets`` maps body names; all visual mesh geoms of such a body are
+    removed and one geom with the low-poly mesh takes their place (robosuite's per-link
+    visual parts share the link frame). ``by="geom"``: ``targets`` maps visual geom names,
+    replaced one for one, keeping each geom's pos/quat. Unused mesh assets are dropped, so
+    the heavy meshes are not even loaded.
+    """
+    prefix = model.naming_prefix
+    for key, (fname, rgba) in targets.items():
+        mesh_name = "mv_lowpoly_" + os.path.splitext(fname)[0]
+        if find_elements(model.asset, "mesh", {"name": prefix + mesh_name}, return_first=True) is None:
+            model.asset.append(new_element("mesh", name=prefix + mesh_name, file=os.path.join(MESHES, fname)))
+        if by == "body":
+            body = find_elements(model.worldbody, "body", {"name": prefix + key}, return_first=True)
+            old = [g for g in body.findall("geom") if g.get("group") == "1" and g.get("type") == "mesh"]
+            anchor = old[0]
+        else:
+            anchor = find_elements(model.worldbody, "geom", {"name": prefix + key}, return_first=True)
+            body, old = None, [anchor]
+        geom = deepcopy(anchor)
+        for attr in ("material", "name"):
+            geom.attrib.pop(attr, None)
+        geom.set("mesh", prefix + mesh_name)
+        geom.set("rgba", rgba)
+        geom.set("name", anchor.get("name") or prefix + key + "_visual")
+        parent = body if body is not None else _parent_of(model.worldbody, anchor)
+        parent.insert(list(parent).index(anchor), geom)
+        for g in old:
+            parent.remove(g)
+    used = {g.get("mesh") for g in model.worldbody.iter("geom")}
+    for mesh in list(model.asset.findall("mesh")):
+        if mesh.get("name") not in used:
+            model.asset.remove(mesh)
+    # robosuite caches geom names at load time: keep its lists in step with the tree.
+    names = {g.get("name") for g in model.worldbody.iter("geom")}
+    model._visual_geoms = [n for n in model._visual_geoms if model.correct_naming(n) in names]
+    model._elements["visual_geoms"] = [g for g in model._elements.get("visual_geoms", []) if g.get("name") in names]
+
+
+def _parent_of(root, element):
+    for parent in root.iter():
+        if element in list(parent):
+            return parent
+    raise ValueError("element not found in tree")
+
+
+@register_gripper
+class MVPandaGripper(PandaGripper):
+    """robosuite's Panda gripper (same kinematics, collision geoms, actuators) with
+    low-poly visual meshes."""
+
+    def __init__(self, idn=0):
+        super().__init__(idn=idn)
+        _swap_visual_meshes(self, LOWPOLY_GRIPPER, by="geom")
+
+
+class MVPanda(ManipulatorModel):
+    """Panda arm on the ``MVMobileBase``, with low-poly visual meshes.
+
+    The kinematics, inertias, collision meshes and actuators are robosuite's Panda's.
+    """
+
+    arms = ["right"]
+
+    def __init__(self, idn=0):
+        super().__init__(xml_path_completion("robots/panda/robot.xml"), idn=idn)
+        self.set_joint_attribute(attrib="damping", values=np.array((0.1, 0.1, 0.1, 0.1, 0.1, 0.01, 0.01)))
+        _swap_visual_meshes(self, LOWPOLY_ARM, by="body")
+        # robosuite's "robotview" camera hangs on the fixed root body, not on the base.
+        for camera in list(self.worldbody.iter("camera")):
+            if camera.get("name") == self.naming_prefix + "robotview":
+                _parent_of(self.worldbody, camera).remove(camera)
+        self.cameras = self.get_element_names(self.worldbody, "camera")
+
+    @property
+    def default_base(self):
+        return "MVMobileBase"
+
+    @property
+    def default_gripper(self):
+        return {"right": "MVPandaGripper"}
+
+    @property
+    def default_controller_config(self):
+        return {"right": "default_panda"}
+
+    @property
+    def init_qpos(self):
+        # robosuite's Panda rest pose: elbow up, hand pointing down in front of the column.
+        return np.array([0.0, np.pi / 16.0, 0.0, -np.pi / 2.0 - np.pi / 3.0, 0.0, np.pi - 0.2, np.pi / 4])
+
+    @property
+    def base_xpos_offset(self):
+        return {"empty": (0.0, 0.0, 0.0)}
+
+    @property
+    def top_offset(self):
+        return np.array((0, 0, 1.0))
+
+    @property
+    def _horizontal_radius(self):
+        return 0.5
+
+    @property
+    def arm_type(self):
+        return "single"
+
+
+# --- Robot (simulation-side behaviour) ---------------------------------------------------
+DEFAULT_CONTROLLER = os.path.join(ASSETS, "mvpanda_osc_pose.json")
+POSITION_CONTROLLER = os.path.join(ASSETS, "mvpanda_osc_position.json")
+BASE_JOINTS = ("joint_mobile_x", "joint_mobile_y", "joint_mobile_yaw")
+#: the sampler's position noise for this planar base: the seed's +-2 cm in x and y; its
+#: +-2 mm in z is dropped, since the base pose is in SE(2) as in the paper (a vertical slide
+#: would have to carry the whole robot's weight and would sink under it).
+BASE_POS_NOISE = (0.02, 0.02, 0.0)
+
+
+class MVPandaRobot(FixedBaseRobot):
+    """The robosuite robot for ``robots="MVPanda"``.
+
+    Defaults: robosuite's OSC_POSE arm controller, delta end-effector commands in the base
+    frame, run through ``FastOSC`` (same torques, a fraction of the Python cost). The base
+    pose is applied at every reset from ``base_pose`` (set it with ``set_base_pose`` before
+    ``env.reset()`` internals reset the robot; the tasks do this).
+    """
+
+    def __init__(self, robot_type: str, composite_controller_config=None, **kwargs):
+        if composite_controller_config is None:
+            composite_controller_config = load_composite_controller_config(controller=DEFAULT_CONTROLLER)
+        super().__init__(robot_type=robot_type, composite_controller_config=composite_controller_config, **kwargs)
+        self.base_pose = BasePose(0.0, 0.0, 0.0, 0.0)
+
+    def _load_controller(self):
+        super()._load_controller()
+        use_fast_osc(self)
+        arm = self.part_controllers["right"]
+        self._arm_actuators = np.array(self._ref_actuators_indexes_dict["right"])
+        self._arm_ctrl_range = self.sim.model.actuator_ctrlrange[self._arm_actuators].T.copy()
+        self._arm_origin_site = self.sim.model.site_name2id(f"{arm.naming_prefix}{arm.part_name}_center")
+        self._action_dim = super().action_dim
+
+    @property
+    def action_dim(self):
+        # robosuite recomputes this from the controllers' limits, and asserts the action's
+        # length against it at every physics substep; it is fixed once they are loaded.
+        return self._action_dim
+
+    def control(self, action, policy_step=False):
+        """robosuite's control, with the physics substeps between two policy steps cut to
+        what changes in them: the arm's OSC torques. The gripper's command is constant over
+        a control step (its controller has no interpolator), and the goals and the
+        proprioceptive buffers are set at the policy step by robosuite's own code."""
+        if policy_step:
+            super().control(action, policy_step=True)
+            return
+        arm = self.part_controllers["right"]
+        data = self.sim.data
+        arm.update_origin(data.site_xpos[self._arm_origin_site], data.site_xmat[self._arm_origin_site].reshape(3, 3))
+        torques = arm.run_controller()
+        data.ctrl[self._arm_actuators] = np.clip(torques, self._arm_ctrl_range[0], self._arm_ctrl_range[1])
+
+    def setup_references(self):
+        super().setup_references()
+        prefix = self.robot_model.base.naming_prefix
+        self._ref_base_qpos = np.array([self.sim.model.get_joint_qpos_addr(prefix + j) for j in BASE_JOINTS])
+        self._ref_base_qvel = np.array([self.sim.model.get_joint_qvel_addr(prefix + j) for j in BASE_JOINTS])
+        self.base_body_id = self.sim.model.body_name2id(prefix + "base")
+        self.camera_name = prefix + CAMERA_NAME
+
+    def set_base_pose(self, pose: BasePose) -> None:
+        """Choose the base pose (world frame) applied at the next reset. The base is
+        planar: ``pose.z`` must be 0 (the floor)."""
+        if abs(pose.z) > 1e-9:
+            raise ValueError(f"MVPanda's base is planar: pose.z must be 0, got {pose.z}")
+        self.base_pose = pose
+
+    def reset(self, deterministic=False, rng=None):
+        # Place the base before the arm's controllers are (re)loaded, so that their base
+        # frame, nullspace target and goal are taken at the final pose.
+        self.sim.data.qpos[self._ref_base_qpos] = self.base_pose.as_array()[[0, 1, 3]]
+        self.sim.data.qvel[self._ref_base_qvel] = 0.0
+        self.sim.forward()
+        super().reset(deterministic=deterministic, rng=rng)
+
+    def get_base_pose(self) -> BasePose:
+        """The base pose now, read from the simulator state."""
+        x, y, yaw = self.sim.data.qpos[self._ref_base_qpos]
+        return BasePose(float(x), float(y), 0.0, float(yaw))
+
+    def camera_pose_world(self) -> np.ndarray:
+        """T_WC, the base camera's optical frame in the world, from the simulator."""
+        cam_id = self.sim.model.camera_name2id(self.camera_name)
+        return cam.optical_pose_from_mujoco(self.sim.data.cam_xpos[cam_id], self.sim.data.cam_xmat[cam_id])
+
+
+ROBOT_CLASS_MAPPING["MVPanda"] = MVPandaRobot

@@ -1,0 +1,420 @@
+"""What every mv_bench task shares: a fixed world, a base placed on the view arc at each
+reset, and the paper's observations from the base camera.
+
+A task subclass declares its scene (``_load_scene``), its per-episode randomisation
+(``_randomize_episode``), its success test (``_check_success``) and its reward; this class
+does the rest. The two views of a task differ only in the base pose distribution:
+
+* ``view="fixed"``: the nominal pose, yaw offset 0, no noise.
+* ``view="multiview"``: yaw offset ~ U(task's bounds), then the arc solve, then the seed's
+  uniform noise (``mv_bench.robots.placement``).
+* ``base_yaw_range=(lo, hi)`` overrides the yaw bounds (out-of-distribution sweeps); the
+  noise stays that of the view.
+
+Observations a policy may use (identical keys and shapes in both views):
+  ``basecam_image``  uint8 (48, 64, 3), row 0 at the top;
+  ``basecam_depth``  float32 (48, 64, 1), metric depth z along the optical axis mapped
+                     linearly to [0, 1] over [DEPTH_NEAR, DEPTH_FAR] metres and clipped;
+  ``robot0_base_to_eef_pos`` (3, metres) and ``robot0_base_to_eef_quat`` (4, xyzw): the
+                     end-effector (grip site) pose in the base frame B;
+  ``robot0_gripper_qpos_history`` (6): both finger joint positions (metres) now, one and
+                     two control steps ago (oldest last), filled with the current value
+                     at reset.
+Privileged observations (for experts and analysis only, never a policy input):
+  ``base_pose`` (x, y, z, yaw of B in the world) and each task's object poses.
+"""
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+
+import numpy as np
+import mujoco
+from robosuite.controllers import load_composite_controller_config
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import Arena
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.mjcf_utils import new_element
+from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.transform_utils import convert_quat, mat2quat
+
+from mv_bench.robots import camera as cam
+from mv_bench.robots import mv_panda
+from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, distance_to_height, sample_base_pose
+
+VIEWS = ("fixed", "multiview")
+ASSETS = os.path.join(os.path.dirname(__file__), "assets")
+
+
+class MVArena(Arena):
+    """A plain room built for fast CPU rendering (see ``assets/arena.xml``)."""
+
+    def __init__(self):
+        super().__init__(os.path.join(ASSETS, "arena.xml"))
+
+
+class MVEnv(ManipulationEnv):
+    """Base class of the mv_bench tasks. See the module docstring.
+
+    Args:
+        robots: must be ``"MVPanda"`` (the camera-carrying mobile base).
+        view: ``"fixed"`` or ``"multiview"``.
+        base_yaw_range: optional (lo, hi) yaw offset bounds in radians, relative to the
+            task's nominal base yaw, overriding the view's.
+        controller_configs: robosuite composite controller config; default: the task's.
+        horizon: episode length in control steps; default: the task's.
+        control_freq: Hz; 10 as in the paper.
+        hard_reset: robosuite's; default False here, since every per-episode change (base
+            pose, objects, arm start) is a change of qpos, and rebuilding the model and
+            the render context at every reset costs more than an episode's rendering.
+        Other keyword arguments are robosuite's (``seed``, ``use_camera_obs`` and
+        ``camera_names`` for extra views, ``has_renderer``, ...).
+    """
+
+    #: world-frame point the camera's optical axis passes through (metres); set by tasks
+    workspace_centre = np.array([0.55, 0.0, 0.85])
+    #: nominal base yaw in the world (radians)
+    nominal_base_yaw = 0.0
+    #: multiview yaw offset bounds (radians)
+    multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
+    #: composite controller config file
+    controller_config_path = mv_panda.DEFAULT_CONTROLLER
+    #: default horizon (control steps at 10 Hz)
+    default_horizon = 100
+    #: how long success must hold before the episode ends (seconds)
+    success_hold_time = 0.0
+
+    def __init__(
+        self,
+        robots="MVPanda",
+        view="fixed",
+        base_yaw_range=None,
+        controller_configs=None,
+        horizon=None,
+        control_freq=10,
+        use_camera_obs=False,
+        camera_names=None,
+        camera_heights=256,
+        camera_widths=256,
+        camera_depths=False,
+        has_offscreen_renderer=True,
+        initialization_noise=None,
+        hard_reset=False,
+        reward_scale=1.0,
+        reward_shaping=True,
+        use_object_obs=True,
+        **kwargs,
+    ):
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        robot_names = [robots] if isinstance(robots, str) else list(robots)
+        if robot_names != ["MVPanda"]:
+            raise ValueError(f"mv_bench tasks need robots='MVPanda' (the camera is on its base), got {robots!r}")
+        if not has_offscreen_renderer:
+            raise ValueError("mv_bench tasks render the base camera every step: has_offscreen_renderer must be True")
+        self.view = view
+        if base_yaw_range is not None:
+            lo, hi = (float(v) for v in base_yaw_range)
+            if lo > hi:
+                raise ValueError(f"base_yaw_range must be (lo, hi) with lo <= hi, got {base_yaw_range!r}")
+            base_yaw_range = (lo, hi)
+        self.base_yaw_range = base_yaw_range
+        self.reward_scale = reward_scale
+        self.reward_shaping = reward_shaping
+        self.use_object_obs = use_object_obs
+        self.success_hold_steps = int(round(self.success_hold_time * control_freq))
+        self._success_streak = 0
+        self.T_BC = mv_panda.camera_pose_in_base()
+        self.camera_K = mv_panda.camera_intrinsics()
+        self.depth_near, self.depth_far = mv_panda.DEPTH_NEAR, mv_panda.DEPTH_FAR
+        # distance along the optical axis at which it reaches the centre with the base on the floor
+        self.camera_distance = distance_to_height(self.T_BC, self.workspace_centre[2], base_z=0.0)
+        if controller_configs is None:
+            controller_configs = load_composite_controller_config(controller=self.controller_config_path)
+        if camera_names is None:
+            camera_names = []
+        super().__init__(
+            robots=robots,
+            controller_configs=controller_configs,
+            horizon=self.default_horizon if horizon is None else horizon,
+            control_freq=control_freq,
+            use_camera_obs=use_camera_obs and len(camera_names) > 0,
+            camera_names=camera_names,
+            camera_heights=camera_heights,
+            camera_widths=camera_widths,
+            camera_depths=camera_depths,
+            has_offscreen_renderer=True,
+            initialization_noise=initialization_noise,
+            hard_reset=hard_reset,
+            **kwargs,
+        )
+
+    # --- scene ---------------------------------------------------------------------------
+    def _load_model(self):
+        super()._load_model()
+        robot_model = self.robots[0].robot_model
+        robot_model.set_base_xpos(np.zeros(3))
+        arena = MVArena()
+        objects = self._load_scene(arena)
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot_model], mujoco_objects=objects)
+        _fast_render_settings(self.model)
+
+    def _load_scene(self, arena: Arena) -> list:
+        """Add the fixed fixtures to ``arena`` and return the movable objects (robosuite
+        MujocoObjects). Subclasses implement this."""
+        raise NotImplementedError
+
+    # --- per-episode randomisation ------------------------------------------------------
+    def base_pose_for_yaw(self, yaw_offset: float) -> BasePose:
+        """The noiseless base pose on the arc for a yaw offset from the nominal yaw."""
+        return sample_base_pose(
+            self.T_BC, self.workspace_centre, self.camera_distance, np.random.default_rng(0),
+            nominal_yaw=self.nominal_base_yaw, fixed_yaw=yaw_offset, **{k: v for k, v in FIXED_VIEW.items() if k != "yaw_bounds"},
+        )
+
+    def _sample_base_pose(self) -> BasePose:
+        if self.view == "fixed" and self.base_yaw_range is None:
+            params = dict(FIXED_VIEW)
+        else:
+            params = {"pos_noise": mv_panda.BASE_POS_NOISE}
+            if self.view == "fixed":
+                params = {k: v for k, v in FIXED_VIEW.items() if k != "yaw_bounds"}
+            params["yaw_bounds"] = self.base_yaw_range or self.multiview_yaw_bounds
+        return sample_base_pose(
+            self.T_BC, self.workspace_centre, self.camera_distance, self.rng, nominal_yaw=self.nominal_base_yaw, **params
+        )
+
+    def _randomize_episode(self):
+        """Place this episode's objects (and, for some tasks, the arm) using ``self.rng``.
+        Called after the robot has been reset at its new base pose."""
+
+    def _reset_internal(self):
+        if not self.deterministic_reset:
+            self.robots[0].set_base_pose(self._sample_base_pose())
+            # the robot's sim references are (re)made inside super()._reset_internal();
+            # the start-pose hook needs them first
+            self.robots[0].reset_sim(self.sim)
+            self.robots[0].setup_references()
+            self._prepare_robot_start()
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            self._randomize_episode()
+        # Policy images show the scene only: no debug sites (robosuite's grip-site markers).
+        self.sim._render_context_offscreen.vopt.sitegroup[:] = 0
+        self.sim.forward()
+        self._success_streak = 0
+        fingers = self._finger_qpos()
+        self._gripper_history = [fingers.copy(), fingers.copy(), fingers.copy()]
+
+    def _prepare_robot_start(self):
+        """Hook run before the robot resets: tasks that randomise the initial gripper pose
+        set ``self.robots[0].init_qpos`` here (see ``arm_qpos_for_eef``), so that the
+        controllers start at that pose."""
+
+    def arm_qpos_for_eef(self, pos_B, R_B=None, q_start=None, iters=100, tol=1e-5) -> np.ndarray:
+        """Arm joint positions that put the grip site at ``pos_B`` (metres, base frame B)
+        and, if given, at orientation ``R_B`` (3x3, in B): damped least squares from
+        ``q_start`` (default: the robot's rest pose) on a scratch copy of the simulator
+        data, at the base pose the next reset will apply. Raises RuntimeError if the
+        target is not reached within ``tol`` (m, and rad for orientation)."""
+        robot = self.robots[0]
+        model = self.sim.model._model
+        data = mujoco.MjData(model)
+        data.qpos[:] = self.sim.data.qpos
+        data.qpos[robot._ref_base_qpos] = robot.base_pose.as_array()[[0, 1, 3]]
+        qidx, vidx = np.array(robot._ref_joint_pos_indexes), np.array(robot._ref_joint_vel_indexes)
+        q = np.array(robot.robot_model.init_qpos if q_start is None else q_start, dtype=float)
+        lo, hi = model.jnt_range[robot._ref_joint_indexes].T
+        T_WB = robot.base_pose.as_matrix()
+        target_pos = T_WB[:3, :3] @ np.asarray(pos_B, float) + T_WB[:3, 3]
+        target_R = None if R_B is None else T_WB[:3, :3] @ np.asarray(R_B, float)
+        site = robot.eef_site_id["right"]
+        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        for _ in range(iters):
+            data.qpos[qidx] = q
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            err = target_pos - data.site_xpos[site]
+            mujoco.mj_jacSite(model, data, jacp, jacr, site)
+            J = jacp[:, vidx]
+            if target_R is not None:
+                R = data.site_xmat[site].reshape(3, 3)
+                rot_err = 0.5 * sum(np.cross(R[:, i], target_R[:, i]) for i in range(3))
+                err = np.concatenate([err, rot_err])
+                J = np.vstack([J, jacr[:, vidx]])
+            if np.abs(err).max() < tol:
+                return q
+            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(len(err)), err), lo, hi)
+        raise RuntimeError(f"arm IK did not reach the gripper target {pos_B} (residual {np.abs(err).max():.2e})")
+
+    # --- stepping and success -------------------------------------------------------------
+    def _post_action(self, action):
+        reward, done, info = super()._post_action(action)
+        self._success_streak = self._success_streak + 1 if self._check_success() else 0
+        success = self._success_streak > self.success_hold_steps
+        info["success"] = bool(success)
+        if success and not self.ignore_done:
+            done = self.done = True
+        self._gripper_history = [self._finger_qpos(), *self._gripper_history[:2]]
+        return reward, done, info
+
+    def _check_success(self) -> bool:
+        raise NotImplementedError
+
+    def _update_observables(self, force=False):
+        # robosuite polls every observable at every physics substep; ours are sampled once
+        # per control step, from the state the step ends in (see _get_observations).
+        if force:
+            super()._update_observables(force=True)
+
+    def _get_observations(self, force_update=False):
+        return super()._get_observations(force_update=True)
+
+    # --- observations -------------------------------------------------------------------
+    def _finger_qpos(self) -> np.ndarray:
+        return np.array(self.sim.data.qpos[self.robots[0]._ref_gripper_joint_pos_indexes["right"]])
+
+    def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
+        """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
+        # robosuite makes an env's GL context current only when creating it: with several
+        # envs in one process, render in the right one.
+        self.sim._render_context_offscreen.gl_ctx.make_current()
+        # After mj_step the poses in mjData still belong to the state before the step;
+        # bring them up to date (positions only: no effect on the dynamics), so that an
+        # image is a function of the simulator state and a restored state renders the same.
+        model, data = self.sim.model._model, self.sim.data._data
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        rgb, zbuf = self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, depth=True)
+        extent = self.sim.model.stat.extent
+        znear, zfar = self.sim.model.vis.map.znear * extent, self.sim.model.vis.map.zfar * extent
+        return rgb[::-1], cam.zbuffer_to_metric(zbuf[::-1], znear, zfar).astype(np.float32)
+
+    def normalize_depth(self, depth_m):
+        return cam.normalize_depth(depth_m, self.depth_near, self.depth_far)
+
+    def base_to_world(self) -> np.ndarray:
+        """T_WB from the simulator."""
+        T = np.eye(4)
+        bid = self.robots[0].base_body_id
+        T[:3, :3] = self.sim.data.body_xmat[bid].reshape(3, 3)
+        T[:3, 3] = self.sim.data.body_xpos[bid]
+        return T
+
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        robot = self.robots[0]
+        eef_site = robot.eef_site_id["right"]
+
+        @sensor(modality="image")
+        def basecam_image(obs_cache):
+            rgb, depth = self.render_basecam()
+            obs_cache["basecam_depth_m"] = depth
+            return rgb
+
+        @sensor(modality="image")
+        def basecam_depth(obs_cache):
+            depth = obs_cache["basecam_depth_m"] if "basecam_depth_m" in obs_cache else self.render_basecam()[1]
+            return self.normalize_depth(depth)[..., None]
+
+        @sensor(modality="robot0_proprio")
+        def robot0_base_to_eef_pos(obs_cache):
+            bid = robot.base_body_id
+            R = self.sim.data.body_xmat[bid].reshape(3, 3)
+            pos = R.T @ (self.sim.data.site_xpos[eef_site] - self.sim.data.body_xpos[bid])
+            obs_cache["_eef_R_B"] = R.T @ self.sim.data.site_xmat[eef_site].reshape(3, 3)
+            return pos
+
+        @sensor(modality="robot0_proprio")
+        def robot0_base_to_eef_quat(obs_cache):
+            if "_eef_R_B" not in obs_cache:
+                robot0_base_to_eef_pos(obs_cache)
+            return mat2quat(obs_cache["_eef_R_B"])
+
+        @sensor(modality="robot0_proprio")
+        def robot0_gripper_qpos_history(obs_cache):
+            return np.concatenate(self._gripper_history)
+
+        @sensor(modality="object")
+        def base_pose(obs_cache):
+            return robot.get_base_pose().as_array()
+
+        sensors = [basecam_image, basecam_depth, robot0_base_to_eef_pos, robot0_base_to_eef_quat,
+                   robot0_gripper_qpos_history, base_pose]
+        for s in sensors:
+            observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
+        if self.use_object_obs:
+            for s in self._object_sensors():
+                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
+        return observables
+
+    def _object_sensors(self) -> list:
+        """Privileged object-state sensors (modality "object"); tasks override."""
+        return []
+
+    def _body_pose_sensors(self, name: str, body_id_attr: str) -> list:
+        """Two privileged sensors, ``{name}_pos`` and ``{name}_quat`` (xyzw), of a body
+        whose id the env stores in attribute ``body_id_attr``."""
+
+        def pos(obs_cache):
+            return np.array(self.sim.data.body_xpos[getattr(self, body_id_attr)])
+
+        def quat(obs_cache):
+            return convert_quat(np.array(self.sim.data.body_xquat[getattr(self, body_id_attr)]), to="xyzw")
+
+        pos.__name__, quat.__name__ = f"{name}_pos", f"{name}_quat"
+        return [sensor(modality="object")(pos), sensor(modality="object")(quat)]
+
+    # --- metadata for datasets and analysis -----------------------------------------------
+    def camera_metadata(self) -> dict:
+        """Everything needed to reproject basecam pixels without the simulator."""
+        return OrderedDict(
+            camera_name=self.robots[0].camera_name,
+            width=mv_panda.CAMERA_WIDTH,
+            height=mv_panda.CAMERA_HEIGHT,
+            fovy_deg=mv_panda.CAMERA_FOVY_DEG,
+            intrinsics=self.camera_K.tolist(),
+            T_base_camera=self.T_BC.tolist(),
+            depth_near=self.depth_near,
+            depth_far=self.depth_far,
+        )
+
+
+def add_table(arena: Arena, name: str, centre_xy, top_z: float, half_size_xy, rgba="0.62 0.48 0.33 1", thickness=0.04):
+    """A fixed table of boxes (top slab and four legs) in the world frame, metres. Returns
+    the top slab's geom element; its upper surface is at height ``top_z``."""
+    cx, cy = centre_xy
+    hx, hy = half_size_xy
+    top = new_element("geom", name=f"{name}_top", type="box", pos=f"{cx} {cy} {top_z - thickness / 2}",
+                      size=f"{hx} {hy} {thickness / 2}", rgba=rgba, group="0", friction="1 0.005 0.0001")
+    top_vis = new_element("geom", name=f"{name}_top_visual", type="box", pos=f"{cx} {cy} {top_z - thickness / 2}",
+                          size=f"{hx} {hy} {thickness / 2}", rgba=rgba, group="1", contype="0", conaffinity="0")
+    arena.worldbody.append(top)
+    arena.worldbody.append(top_vis)
+    leg_h = (top_z - thickness) / 2
+    for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        arena.worldbody.append(new_element(
+            "geom", name=f"{name}_leg{i}_visual", type="box", pos=f"{cx + sx * (hx - 0.03)} {cy + sy * (hy - 0.03)} {leg_h}",
+            size=f"0.025 0.025 {leg_h}", rgba="0.35 0.27 0.2 1", group="1", contype="0", conaffinity="0"))
+    return top
+
+
+def _fast_render_settings(task_model) -> None:
+    """Rendering at 64x48 on a CPU rasteriser: no shadows, no multisampling, an offscreen
+    buffer the size of the image (robosuite grows it on demand for larger renders), and a
+    near plane far enough for a precise depth buffer."""
+    visual = task_model.root.find("visual")
+    for tag, attrs in (
+        ("quality", {"shadowsize": "0", "offsamples": "0"}),
+        ("global", {"offwidth": str(mv_panda.CAMERA_WIDTH), "offheight": str(mv_panda.CAMERA_HEIGHT)}),
+        ("map", {"znear": "0.01", "zfar": "10"}),
+    ):
+        el = visual.find(tag)
+        if el is None:
+            el = visual.makeelement(tag, {})
+            visual.append(el)
+        for k, v in attrs.items():
+            el.set(k, v)
+
+
+__all__ = ["MVEnv", "MVArena", "VIEWS", "add_table"]
