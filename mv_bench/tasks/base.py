@@ -83,6 +83,9 @@ class MVEnv(ManipulationEnv):
     default_horizon = 100
     #: how long success must hold before the episode ends (seconds)
     success_hold_time = 0.0
+    #: image observations already in row-0-at-the-top order (robosuite's own camera
+    #: observations are bottom row first); robomimic's wrapper must not flip these
+    upright_image_keys = ("basecam_image", "basecam_depth")
 
     def __init__(
         self,
@@ -202,6 +205,12 @@ class MVEnv(ManipulationEnv):
         # Policy images show the scene only: no debug sites (robosuite's grip-site markers).
         self.sim._render_context_offscreen.vopt.sitegroup[:] = 0
         self.sim.forward()
+        self.on_state_restored()
+
+    def on_state_restored(self):
+        """Restart the episode-side state that the sim state does not hold (the success
+        streak, the gripper history, filled with the current finger positions). Called at
+        reset, and by ``mv_bench.compat.robomimic`` after robomimic's ``reset_to``."""
         self._success_streak = 0
         fingers = self._finger_qpos()
         self._gripper_history = [fingers.copy(), fingers.copy(), fingers.copy()]
