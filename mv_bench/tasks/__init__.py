@@ -4,9 +4,14 @@ Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
 from mv_bench.tasks.base import VIEWS, MVEnv
+from mv_bench.tasks.lift import MVLift
+from mv_bench.tasks.stack import MVStack
 
 #: short task name (CLI, configs) -> robosuite env name
-TASKS = {}
+TASKS = {
+    "lift": MVLift.__name__,
+    "stack": MVStack.__name__,
+}
 
 
 class UnknownTaskError(ValueError):

@@ -1,0 +1,158 @@
+"""MVLift: reach a block on a table and lift it (the paper's *LiftSim*).
+
+Scene (world frame W, metres; the nominal base stands at the origin facing +x):
+  * a fixed table, top surface at z = ``TABLE_TOP_Z`` (0.78), spanning x in [0.34, 0.82] and
+    y in [-0.21, 0.20]. It stays clear of the base's footprint (the chassis) at every base
+    yaw offset in [-0.8, 0.4] rad: by 4 cm on the noiseless arc, so also with the base
+    noise (see ``tests/test_task_lift.py``);
+  * one free-jointed, bright red 5 cm cube (``block``), resting on the table.
+  The camera's optical axis passes through ``workspace_centre`` = (0.55, 0, 0.85), 7 cm
+  above the table top, 2 cm above a resting block.
+
+Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
+on the view arc (yaw offset ~ U(-3pi/16, pi/16) in the multiview setting):
+  * block centre (x, y) ~ U over a 25 x 25 cm box centred at ``BLOCK_BOX_CENTRE`` =
+    (0.51, 0.01), i.e. 5 cm from the workspace centre towards the middle of the base
+    arc, so that every point of the box is 0.34 to 0.69 m from the arm's axis at every
+    base yaw in [-0.8, 0.4] rad on the arc (the base noise adds at most 3 cm);
+  * block yaw ~ U(-pi, pi).
+  The arm starts at a fixed pose (not randomised): gripper open, pointing down, 22 cm
+  above a resting block's centre height and up and to the right of the camera's line of
+  sight to the table (``START_EEF_POS_B``).
+
+Success: the block's centre is at least ``lift_height`` (7.5 cm) above its resting height
+(table top + half the block size) -- "reach block and lift above 7.5 cm" -- for
+``success_hold_time`` = 0.5 s (MVEnv counts the hold and ends the episode).
+
+Reward (robosuite Lift style, divided by 2.25 and multiplied by ``reward_scale``):
+  completion 2.25 while the block is lifted; otherwise reaching ``1 - tanh(10 d)`` (d: grip
+  site to block centre), + 0.25 while grasping, + lifting ``0.75 * clip(dz / 7.5 cm, 0, 1)``
+  while grasping (dz: height gained). Sparse (``reward_shaping=False``): completion only.
+
+Actions: 4 dims, end-effector translation velocity in the base frame (x, y, z in [-1, 1],
+3 cm per step at full scale) and the gripper (-1 open, 1 close); the hand keeps its start
+orientation (OSC_POSITION). Horizon: 60 steps at 10 Hz.
+
+Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
+robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``block_pos`` and
+``block_quat`` (xyzw), in the world frame.
+"""
+from __future__ import annotations
+
+import numpy as np
+from robosuite.models.objects import BoxObject
+
+from mv_bench.robots import mv_panda
+from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
+from mv_bench.tasks.base import MVEnv, add_table
+
+# --- Scene (shared with MVStack) ---------------------------------------------------------
+TABLE_TOP_Z = 0.78
+TABLE_X = (0.34, 0.82)
+TABLE_Y = (-0.21, 0.20)
+TABLE_CENTRE_XY = ((TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2)
+TABLE_HALF_XY = ((TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2)
+TABLE_RGBA = "0.62 0.48 0.33 1"
+BLOCK_HALF = 0.025
+#: centre of the boxes the block centres are drawn from (world x, y)
+BLOCK_BOX_CENTRE = np.array([0.51, 0.01])
+WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.85])
+#: height of a resting block's centre
+BLOCK_REST_Z = TABLE_TOP_Z + BLOCK_HALF
+#: the arm's start: grip site in the base frame B, hand pointing straight down, fingers
+#: across B's y axis; up and to the right of the camera's line of sight to the blocks, so
+#: that the hand does not hide them in the first image
+START_EEF_POS_B = np.array([0.36, -0.12, 1.02])
+START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def add_block_table(arena) -> None:
+    """The table both block tasks use, fixed in the world."""
+    add_table(arena, "table", TABLE_CENTRE_XY, TABLE_TOP_Z, TABLE_HALF_XY, rgba=TABLE_RGBA)
+
+
+def make_block(name: str, rgba) -> BoxObject:
+    """A free-jointed 5 cm cube in one flat colour (no texture)."""
+    return BoxObject(name=name, size=[BLOCK_HALF] * 3, rgba=list(rgba), material=None,
+                     friction=(1.0, 0.005, 0.0001), density=500.0)
+
+
+def set_block_pose(sim, block: BoxObject, xy, yaw: float, z: float = BLOCK_REST_Z) -> None:
+    """Put ``block`` at rest at (x, y, z), rotated ``yaw`` about world z."""
+    quat_wxyz = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    joint = block.joints[0]
+    sim.data.set_joint_qpos(joint, np.concatenate([[xy[0], xy[1], z], quat_wxyz]))
+    sim.data.set_joint_qvel(joint, np.zeros(6))
+
+
+def start_arm_qpos(env: MVEnv) -> np.ndarray:
+    """Arm joint positions for ``START_EEF_POS_B``/``START_EEF_R_B``; they do not depend on
+    the base pose, so they are solved once per env and cached."""
+    if getattr(env, "_start_arm_qpos", None) is None:
+        env._start_arm_qpos = env.arm_qpos_for_eef(START_EEF_POS_B, START_EEF_R_B, iters=300)
+    return env._start_arm_qpos
+
+
+class MVLift(MVEnv):
+    """Lift a red block 7.5 cm off a table, seen from the base camera. See the module docstring."""
+
+    workspace_centre = WORKSPACE_CENTRE
+    nominal_base_yaw = 0.0
+    multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
+    controller_config_path = mv_panda.POSITION_CONTROLLER
+    default_horizon = 60
+    success_hold_time = 0.5
+
+    #: side of the square the block centre is drawn from (metres)
+    block_box_size = 0.25
+    #: lift height for success (metres above the resting height)
+    lift_height = 0.075
+
+    # --- scene -----------------------------------------------------------------------------
+    def _load_scene(self, arena):
+        add_block_table(arena)
+        self.block = make_block("block", (0.95, 0.05, 0.05, 1.0))
+        return [self.block]
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.block_body_id = self.sim.model.body_name2id(self.block.root_body)
+
+    # --- initial-state randomisation ---------------------------------------------------------
+    def _prepare_robot_start(self):
+        self.robots[0].init_qpos = start_arm_qpos(self)
+
+    def _randomize_episode(self):
+        half = self.block_box_size / 2
+        xy = BLOCK_BOX_CENTRE + self.rng.uniform(-half, half, size=2)
+        yaw = self.rng.uniform(-np.pi, np.pi)
+        set_block_pose(self.sim, self.block, xy, yaw)
+
+    # --- success and reward -------------------------------------------------------------------
+    def block_height_gain(self) -> float:
+        """How far (metres) the block's centre is above its resting height."""
+        return float(self.sim.data.body_xpos[self.block_body_id][2] - BLOCK_REST_Z)
+
+    def _check_success(self) -> bool:
+        return self.block_height_gain() > self.lift_height
+
+    def reward(self, action=None) -> float:
+        if self._check_success():
+            reward = 2.25
+        elif self.reward_shaping:
+            gripper = self.robots[0].gripper
+            dist = self._gripper_to_target(gripper, self.block.root_body, target_type="body", return_distance=True)
+            reward = 1.0 - np.tanh(10.0 * dist)
+            if self._check_grasp(gripper=gripper, object_geoms=self.block):
+                reward += 0.25 + 0.75 * float(np.clip(self.block_height_gain() / self.lift_height, 0.0, 1.0))
+        else:
+            reward = 0.0
+        return reward if self.reward_scale is None else reward * self.reward_scale / 2.25
+
+    # --- observations ---------------------------------------------------------------------------
+    def _object_sensors(self):
+        return self._body_pose_sensors("block", "block_body_id")
+
+
+__all__ = ["MVLift", "start_arm_qpos", "add_block_table", "make_block", "set_block_pose", "TABLE_TOP_Z", "BLOCK_HALF",
+           "BLOCK_REST_Z", "BLOCK_BOX_CENTRE", "WORKSPACE_CENTRE"]
