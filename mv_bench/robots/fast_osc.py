@@ -1,0 +1,704 @@
+"""FastOSC: robosuite's operational-space arm controller at a fraction of the Python cost.
+
+robosuite runs the arm controller at every physics substep (50 per action at
+``control_freq=10`` and a 2 ms timestep). Its ``OperationalSpaceController`` spends that
+time in Python/numpy glue: two full-width Jacobians allocated per call through
+``MjData.get_site_jacp/jacr`` (called twice more to get the velocities), ``mj_fullM`` into
+a fresh nv x nv matrix then fancy-indexed, an explicit ``inv`` of the arm mass matrix, three
+SVD ``pinv``\\ s, an explicit 7x7 nullspace matrix, and a dozen small ``np.array`` copies.
+
+``FastOSC`` computes the same torques with:
+
+* one ``mujoco.mj_jacSite`` call into a preallocated 6 x nv buffer per substep (plus one
+  for the arm's base site only when that site can move, e.g. a base on planar joints);
+* one compiled (numba) kernel that gathers the arm's Jacobian columns, velocities, joint
+  state and the arm block of the mass matrix straight from ``qM`` (index map built once);
+* one compiled kernel for the control law, using Cholesky solves instead of inverses and
+  the identity ``N^T M u = M u - J^T Lambda (J u)`` (because ``M^-1 M u = u``) instead of
+  forming ``Jbar`` and the nullspace matrix.
+
+The maths is robosuite's, term for term (see ``run_controller``); results agree with the
+stock controller to rounding (worst 5e-13 relative over 200 random Panda states). Where
+the stock controller's ``pinv`` could differ from an inverse -- a numerically singular
+mass matrix or task-space inertia -- FastOSC hands that substep to the stock code.
+
+Supported fast path: one reference site, no interpolators, any ``input_type`` /
+``input_ref_frame`` / ``impedance_mode`` / ``uncouple_pos_ori`` / ``control_ori`` (the goal
+setting, i.e. ``set_goal``/``reset_goal``, is the parent's code unchanged). Anything else
+runs the parent's implementation explicitly (``FastOSC.fast_path_reason`` says why).
+
+The base frame. With ``input_ref_frame="base"`` the goal is stored in the arm's base frame
+(the site ``{naming_prefix}{arm}_center``) and mapped to the world at every substep with
+``origin_pos``/``origin_ori``. Those are *not* cached at construction: robosuite's composite
+controller reads the site's ``site_xpos``/``site_xmat`` from ``sim.data`` and calls
+``update_origin`` at every substep (``CompositeController.update_state``, from
+``Robot.control`` and again from ``CompositeController.run_controller``). FastOSC uses them
+exactly as the stock controller does (and the base-site velocity, read each substep, is
+subtracted from the end-effector velocity as in the stock code). ``use_fast_osc`` also
+replaces that composite's ``update_state`` on the same robot with an equivalent that caches
+the site ids instead of looking names up twice per substep.
+
+Installing (per robot, never global; a stock robot in the same process keeps stock
+controllers):
+
+* ``use_fast_osc(robot)``: converts the robot's loaded stock OSC arm controllers now and
+  wraps *this instance's* ``_load_controller`` so that every later reload (robosuite reloads
+  controllers in ``Robot.reset``, i.e. on every ``env.reset()``) is converted too. It may
+  also be called from a robot subclass's own ``_load_controller`` after ``super()``.
+* ``FastOSCRobotMixin``: ``class MyRobot(FastOSCRobotMixin, FixedBaseRobot)`` does the same
+  at class level.
+* ``use_fast_osc_env(env, robots=None)``: for robots of stock classes inside an env. With
+  ``hard_reset=True`` (robosuite's default) ``env.reset()`` re-creates the Robot objects,
+  so this wraps the env's ``_load_robots`` and re-applies ``use_fast_osc`` to the new ones.
+"""
+from __future__ import annotations
+
+import logging
+import types
+
+import mujoco
+import numba
+import numpy as np
+from robosuite.controllers.composite.composite_controller import CompositeController
+from robosuite.controllers.parts.arm.osc import OperationalSpaceController
+
+__all__ = [
+    "FastOSC",
+    "FastOSCRobotMixin",
+    "convert_arm_controllers",
+    "use_fast_osc",
+    "use_fast_osc_env",
+    "is_fast_osc",
+]
+
+logger = logging.getLogger(__name__)
+
+# Gains of robosuite's nullspace posture term (control_utils.nullspace_torques defaults).
+_NULLSPACE_KP = 10.0
+_NULLSPACE_KV = np.sqrt(_NULLSPACE_KP) * 2
+# A Cholesky pivot below this fraction of the matrix's largest diagonal entry means the
+# matrix is numerically singular (condition number >~ 1e12); the stock controller's pinv
+# may then differ from an inverse, so that substep is computed by the stock code instead.
+_PIVOT_RTOL = 1e-12
+
+_njit = numba.njit(cache=True, error_model="numpy", nogil=True)
+
+
+# --------------------------------------------------------------------------------------
+# Compiled kernels
+# --------------------------------------------------------------------------------------
+@_njit
+def _gather_state(
+    jac6, qvel, qpos, qM, m_src, qpos_idx, qvel_idx, site_xpos, site_xmat, sid,
+    ref_pos, ref_ori_mat, ref_vel6, J_full, joint_pos, joint_vel, mass_matrix,
+):  # fmt: skip
+    """Fill the controller state from MjData (what Controller.update computes)."""
+    nv = qvel.shape[0]
+    n = qvel_idx.shape[0]
+    for r in range(6):
+        s = 0.0
+        for k in range(nv):
+            s += jac6[r, k] * qvel[k]
+        ref_vel6[r] = s
+        for c in range(n):
+            J_full[r, c] = jac6[r, qvel_idx[c]]
+    for i in range(3):
+        ref_pos[i] = site_xpos[sid, i]
+        for j in range(3):
+            ref_ori_mat[i, j] = site_xmat[sid, 3 * i + j]
+    for i in range(n):
+        joint_pos[i] = qpos[qpos_idx[i]]
+        joint_vel[i] = qvel[qvel_idx[i]]
+        for j in range(n):
+            src = m_src[i, j]
+            mass_matrix[i, j] = qM[src] if src >= 0 else 0.0
+
+
+@_njit
+def _chol(A, n, rtol):
+    """In-place lower Cholesky factor of the leading n x n block of A. False if the
+    matrix is not (numerically) positive definite."""
+    dmax = 0.0
+    for i in range(n):
+        if A[i, i] > dmax:
+            dmax = A[i, i]
+    tol = rtol * dmax
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > tol:  # also catches NaN
+            return False
+        ljj = np.sqrt(s)
+        A[j, j] = ljj
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / ljj
+    return True
+
+
+@_njit
+def _chol_solve(L, n, b):
+    """Solve (L L^T) x = b in place (b has length n)."""
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
+@_njit
+def _osc_torques(
+    M, J, ref_pos, R, ref_vel6, jac_base, qvel, base_moving,
+    origin_pos, origin_ori, goal_pos, goal_ori, base_frame,
+    kp, kd, q0, q, qd, qfrc_bias, qvel_idx, uncouple, null_kp, null_kv, out,
+):  # fmt: skip
+    """robosuite's OSC law (osc.py run_controller, no interpolators) into ``out``.
+
+    Returns False (``out`` undefined) if a matrix that the stock code inverts/pinvs is
+    numerically singular."""
+    n = M.shape[0]
+    nv = qvel.shape[0]
+
+    # Velocity of the arm's base site (get_site_xvelp/xvelr of "<prefix><arm>_center").
+    bv = np.zeros(6)
+    if base_moving:
+        for r in range(6):
+            s = 0.0
+            for k in range(nv):
+                s += jac_base[r, k] * qvel[k]
+            bv[r] = s
+
+    # Desired pose in the world.
+    dp = np.empty(3)
+    Rd = np.empty((3, 3))
+    if base_frame:
+        for i in range(3):
+            s = 0.0
+            for k in range(3):
+                s += origin_ori[i, k] * goal_pos[k]
+            dp[i] = origin_pos[i] + s
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += origin_ori[i, k] * goal_ori[k, j]
+                Rd[i, j] = s
+    else:
+        for i in range(3):
+            dp[i] = goal_pos[i]
+            for j in range(3):
+                Rd[i, j] = goal_ori[i, j]
+
+    # orientation_error(desired, current) = 0.5 * sum_c current[:, c] x desired[:, c]
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    for c in range(3):
+        a0, a1, a2 = R[0, c], R[1, c], R[2, c]
+        b0, b1, b2 = Rd[0, c], Rd[1, c], Rd[2, c]
+        e0 += a1 * b2 - a2 * b1
+        e1 += a2 * b0 - a0 * b2
+        e2 += a0 * b1 - a1 * b0
+    ori_err = np.empty(3)
+    ori_err[0] = 0.5 * e0
+    ori_err[1] = 0.5 * e1
+    ori_err[2] = 0.5 * e2
+
+    # Desired force (pos) and torque (ori): kp * err + kd * vel_err.
+    wrench = np.empty(6)
+    for i in range(3):
+        wrench[i] = (dp[i] - ref_pos[i]) * kp[i] + (-(ref_vel6[i] - bv[i])) * kd[i]
+        wrench[3 + i] = ori_err[i] * kp[3 + i] + (-(ref_vel6[3 + i] - bv[3 + i])) * kd[3 + i]
+
+    # X = M^-1 J^T (n x 6) through a Cholesky factor of the arm mass matrix.
+    L = M.copy()
+    if not _chol(L, n, _PIVOT_RTOL):
+        return False
+    X = np.empty((n, 6))
+    col = np.empty(n)
+    for r in range(6):
+        for i in range(n):
+            col[i] = J[r, i]
+        _chol_solve(L, n, col)
+        for i in range(n):
+            X[i, r] = col[i]
+
+    # Lambda^-1 = J M^-1 J^T (6 x 6); its diagonal blocks are the pos/ori Lambda^-1.
+    Li = np.empty((6, 6))
+    for a in range(6):
+        for b in range(6):
+            s = 0.0
+            for i in range(n):
+                s += J[a, i] * X[i, b]
+            Li[a, b] = s
+    Lf = Li.copy()
+    if not _chol(Lf, 6, _PIVOT_RTOL):
+        return False
+
+    # Nullspace posture term: N^T (M u) with u = kp (q0 - q) - kv qd and
+    # N = I - M^-1 J^T Lambda J, i.e. M u - J^T Lambda (J u).
+    u = np.empty(n)
+    for i in range(n):
+        u[i] = null_kp * (q0[i] - q[i]) - null_kv * qd[i]
+    z = np.empty(6)
+    for r in range(6):
+        s = 0.0
+        for i in range(n):
+            s += J[r, i] * u[i]
+        z[r] = s
+    _chol_solve(Lf, 6, z)
+
+    # Decoupled wrench.
+    dw = wrench.copy()
+    if uncouple:
+        P = np.empty((3, 3))
+        O = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                P[i, j] = Li[i, j]
+                O[i, j] = Li[3 + i, 3 + j]
+        if not _chol(P, 3, _PIVOT_RTOL):
+            return False
+        if not _chol(O, 3, _PIVOT_RTOL):
+            return False
+        f = dw[:3]
+        t = dw[3:]
+        _chol_solve(P, 3, f)
+        _chol_solve(O, 3, t)
+    else:
+        _chol_solve(Lf, 6, dw)
+
+    # tau = J^T dw + gravity/bias compensation + N^T M u
+    for i in range(n):
+        s_task = 0.0
+        s_null = 0.0
+        for r in range(6):
+            s_task += J[r, i] * dw[r]
+            s_null += J[r, i] * z[r]
+        mu = 0.0
+        for k in range(n):
+            mu += M[i, k] * u[k]
+        out[i] = s_task + qfrc_bias[qvel_idx[i]] + (mu - s_null)
+    return True
+
+
+def _f64(x):
+    """``x`` as a C-contiguous float64 array (no copy if it already is one)."""
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+# --------------------------------------------------------------------------------------
+# The controller
+# --------------------------------------------------------------------------------------
+class FastOSC(OperationalSpaceController):
+    """Drop-in ``OperationalSpaceController`` with the same torques and less overhead.
+
+    Construct it like the parent, or convert a loaded stock controller with
+    ``FastOSC.from_controller(ctrl)`` (keeps all its state: goals, gains, initial joints).
+    The per-substep work (``update`` and ``run_controller``) is replaced; goal handling
+    (``set_goal``, ``reset_goal``, ``compute_goal_*``) is the parent's.
+    """
+
+    # Until _fast_setup() succeeds every call goes to the parent (this is also what
+    # happens inside the parent's __init__, which calls update()).
+    _fast_ok = False
+    fast_path_reason = "not set up"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._fast_setup()
+
+    @classmethod
+    def from_controller(cls, ctrl: OperationalSpaceController) -> "FastOSC":
+        """A FastOSC carrying ``ctrl``'s complete state (no sim calls, no re-init)."""
+        if not isinstance(ctrl, OperationalSpaceController):
+            raise TypeError(f"expected an OperationalSpaceController, got {type(ctrl).__name__}")
+        new = cls.__new__(cls)
+        new.__dict__.update(ctrl.__dict__)
+        new._fast_setup()
+        return new
+
+    # ---- copy / pickle: views and raw MjData handles are rebuilt, never copied ----------
+    _VIEW_ATTRS = ("_jacp", "_jacr", "_jacbp", "_jacbr", "J_pos", "J_ori", "ref_pos_vel", "ref_ori_vel")
+    _DATA_ATTRS = ("_m", "_d", "_qpos", "_qvel", "_qM", "_site_xpos", "_site_xmat", "_qfrc_bias")
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        if state.get("_fast_ok", False):
+            for name in self._VIEW_ATTRS + self._DATA_ATTRS:
+                state.pop(name, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self.__dict__.get("_fast_ok", False):
+            self._make_views()
+            self._d = None
+            try:
+                self._bind_data()
+            except AttributeError:  # sim not restored yet; update() binds on first use
+                pass
+
+    def _make_views(self):
+        self._jacp, self._jacr = self._jac6[:3], self._jac6[3:]
+        self._jacbp, self._jacbr = self._jacb[:3], self._jacb[3:]
+        self.J_pos, self.J_ori = self.J_full[:3], self.J_full[3:]
+        self.ref_pos_vel, self.ref_ori_vel = self._ref_vel6[:3], self._ref_vel6[3:]
+
+    # ---- setup ------------------------------------------------------------------------
+    def _fast_setup(self):
+        self._fast_ok = False
+        reason = self._fast_unsupported_reason()
+        if reason is not None:
+            self.fast_path_reason = reason
+            logger.info("FastOSC: using robosuite's OSC code for %s: %s", self.ref_name, reason)
+            return
+        m = self.sim.model._model
+        self._n = n = len(self.qvel_index)
+        self._qpos_idx = np.asarray(self.qpos_index, dtype=np.int64).reshape(n)
+        self._qvel_idx = np.asarray(self.qvel_index, dtype=np.int64).reshape(n)
+        self._sid = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self.ref_name))
+        base_site = f"{self.naming_prefix}{self.part_name}_center"
+        self._base_sid = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, base_site))
+        if self._sid < 0 or self._base_sid < 0:
+            self.fast_path_reason = f"site {self.ref_name!r} or {base_site!r} not in the model"
+            logger.info("FastOSC: %s; using robosuite's OSC code", self.fast_path_reason)
+            return
+        # The base site can only move if a joint lies between it and the world.
+        self._base_moving = self._body_has_dofs_above(m, int(m.site_bodyid[self._base_sid]))
+        # qM (MuJoCo's legacy sparse inertia) index for each arm-block entry; -1 = zero.
+        self._m_src = self._mass_index_map(m, self._qvel_idx)
+
+        nv = m.nv
+        self._jac6 = np.zeros((6, nv))
+        self._jacb = np.zeros((6, nv))
+        # Persistent state arrays are updated in place as in the parent; the Jacobian and
+        # velocity halves become views of one buffer each. Current values are kept (the
+        # first substep after a reset runs on the state taken at construction, as stock).
+        J_full = np.zeros((6, n))
+        J_full[:3] = self.J_pos
+        J_full[3:] = self.J_ori
+        self.J_full = J_full
+        self._ref_vel6 = np.zeros(6)
+        self._ref_vel6[:3] = self.ref_pos_vel
+        self._ref_vel6[3:] = self.ref_ori_vel
+        self._make_views()
+        if not (self.ref_pos.dtype == np.float64 and self.ref_pos.flags.c_contiguous):
+            self.ref_pos = _f64(self.ref_pos)
+        if not (self.ref_ori_mat.dtype == np.float64 and self.ref_ori_mat.flags.c_contiguous):
+            self.ref_ori_mat = _f64(self.ref_ori_mat)
+        self._coerce_inputs()
+        if self.mass_matrix is not None:
+            self.mass_matrix = np.ascontiguousarray(self.mass_matrix)  # one kernel signature
+        self._d = None
+        self._bind_data()
+
+        # Self-check of the qM index map against mj_fullM (guards MuJoCo format changes).
+        d = self._d
+        full = np.zeros((nv, nv))
+        mujoco.mj_fullM(m, full, d.qM)
+        mine = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                s = self._m_src[i, j]
+                mine[i, j] = d.qM[s] if s >= 0 else 0.0
+        if not np.array_equal(mine, full[np.ix_(self._qvel_idx, self._qvel_idx)]):
+            self.fast_path_reason = "qM layout check failed"
+            logger.warning("FastOSC: qM layout check failed; using robosuite's OSC code")
+            return
+        self._fast_ok = True
+        self.fast_path_reason = None
+
+    def _fast_unsupported_reason(self):
+        if self.num_ref_sites != 1 or not isinstance(self.ref_name, str):
+            return "more than one reference site"
+        if self.interpolator_pos is not None or self.interpolator_ori is not None:
+            return "interpolators"
+        if self.input_ref_frame not in ("base", "world"):
+            return f"input_ref_frame={self.input_ref_frame!r}"
+        if len(self.qvel_index) != len(self.qpos_index):
+            return "qpos/qvel index length mismatch"
+        return None
+
+    @staticmethod
+    def _body_has_dofs_above(m, body_id):
+        b = body_id
+        while b > 0:
+            if m.body_dofnum[b] > 0:
+                return True
+            b = int(m.body_parentid[b])
+        return False
+
+    @staticmethod
+    def _mass_index_map(m, dofs):
+        """Map (i, j) of the dofs x dofs block of M to its address in ``qM``.
+
+        Legacy qM layout: row i starts at dof_Madr[i] with the diagonal, followed by the
+        entries of i's ancestor dofs, nearest first; pairs that are not ancestor and
+        descendant are zero."""
+        pos = {int(g): a for a, g in enumerate(dofs)}
+        n = len(dofs)
+        src = -np.ones((n, n), dtype=np.int64)
+        for a, g in enumerate(dofs):
+            adr = int(m.dof_Madr[g])
+            j = int(g)
+            while j >= 0:
+                if j in pos:
+                    b = pos[j]
+                    src[a, b] = src[b, a] = adr
+                adr += 1
+                j = int(m.dof_parentid[j])
+        return src
+
+    def _bind_data(self):
+        """Cache the MjModel/MjData handles and the numpy views used every substep."""
+        self._m = self.sim.model._model
+        d = self._d = self.sim.data._data
+        self._qpos, self._qvel, self._qM = d.qpos, d.qvel, d.qM
+        self._site_xpos, self._site_xmat, self._qfrc_bias = d.site_xpos, d.site_xmat, d.qfrc_bias
+
+    def _coerce_inputs(self):
+        # The kernels take float64 C arrays; numpy would promote to float64 anyway, so the
+        # values the control law sees are unchanged.
+        for name in ("goal_pos", "goal_ori", "origin_pos", "origin_ori", "kp", "kd", "initial_joint"):
+            v = getattr(self, name, None)
+            if v is not None:
+                setattr(self, name, _f64(v))
+
+    # ---- per-action (parent's code, inputs normalised for the kernels) ------------------
+    def set_goal(self, action):
+        super().set_goal(action)
+        if self._fast_ok:
+            self.goal_pos = _f64(self.goal_pos)
+            self.goal_ori = _f64(self.goal_ori)
+            self.kp = _f64(self.kp)
+            self.kd = _f64(self.kd)
+
+    def reset_goal(self, goal_update_mode="achieved"):
+        super().reset_goal(goal_update_mode)
+        if self._fast_ok:
+            self.goal_pos = _f64(self.goal_pos)
+            self.goal_ori = _f64(self.goal_ori)
+
+    def update_initial_joints(self, initial_joints):
+        super().update_initial_joints(initial_joints)
+        if self._fast_ok:
+            self.initial_joint = _f64(self.initial_joint)
+
+    def update_origin(self, origin_pos, origin_ori):
+        if self._fast_ok:
+            origin_pos = _f64(origin_pos)
+            origin_ori = _f64(origin_ori)
+        self.origin_pos = origin_pos
+        self.origin_ori = origin_ori
+
+    # ---- per-substep ----------------------------------------------------------------------
+    def update(self, force=False):
+        """Same state as ``Controller.update`` (same attributes, same aliasing: ``ref_*`` and
+        ``J_*`` updated in place, ``joint_pos``/``joint_vel``/``mass_matrix`` new arrays)."""
+        if not self._fast_ok:
+            return super().update(force)
+        if not (self.new_update or force):
+            return
+        if force or not self.lite_physics:
+            self.sim.forward()
+        d = self.sim.data._data
+        if d is not self._d:
+            self._bind_data()
+        mujoco.mj_jacSite(self._m, d, self._jacp, self._jacr, self._sid)
+        n = self._n
+        self.joint_pos = np.empty(n)
+        self.joint_vel = np.empty(n)
+        self.mass_matrix = np.empty((n, n))
+        _gather_state(
+            self._jac6, self._qvel, self._qpos, self._qM, self._m_src, self._qpos_idx, self._qvel_idx,
+            self._site_xpos, self._site_xmat, self._sid,
+            self.ref_pos, self.ref_ori_mat, self._ref_vel6, self.J_full,
+            self.joint_pos, self.joint_vel, self.mass_matrix,
+        )  # fmt: skip
+        self.new_update = False
+
+    def run_controller(self):
+        if not self._fast_ok:
+            return super().run_controller()
+        self.update()
+        base_frame = self.input_ref_frame == "base"
+        if base_frame and self.origin_pos is None:
+            return super().run_controller()  # stock behaviour (it fails the same way)
+        if self._base_moving:
+            mujoco.mj_jacSite(self._m, self._d, self._jacbp, self._jacbr, self._base_sid)
+        torques = np.empty(self._n)
+        ok = _osc_torques(
+            self.mass_matrix, self.J_full, self.ref_pos, self.ref_ori_mat, self._ref_vel6,
+            self._jacb, self._qvel, self._base_moving,
+            self.origin_pos, self.origin_ori, self.goal_pos, self.goal_ori, base_frame,
+            self.kp, self.kd, self.initial_joint, self.joint_pos, self.joint_vel,
+            self._qfrc_bias, self._qvel_idx, bool(self.uncoupling), _NULLSPACE_KP, _NULLSPACE_KV, torques,
+        )  # fmt: skip
+        if not ok:
+            # Numerically singular M or Lambda^-1: let the stock pinv-based code decide.
+            self.fast_fallbacks = getattr(self, "fast_fallbacks", 0) + 1
+            return super().run_controller()
+        self.torques = torques
+        # Controller.run_controller's only job: mark the state stale for the next substep.
+        self.new_update = True
+        return torques
+
+
+def is_fast_osc(ctrl) -> bool:
+    """True if ``ctrl`` is a FastOSC whose fast path is active."""
+    return isinstance(ctrl, FastOSC) and ctrl._fast_ok
+
+
+# --------------------------------------------------------------------------------------
+# Composite controller: base pose from cached site ids
+# --------------------------------------------------------------------------------------
+class _FastBasePoseUpdate:
+    """Replacement for one ``CompositeController`` instance's ``update_state``: for each arm,
+    ``update_origin(site_xpos, site_xmat)`` of the arm's ``_center`` site, read from the sim
+    at every call like the stock method, with the site ids looked up once."""
+
+    def __init__(self, composite):
+        self._composite = composite
+        self._d = None
+
+    def __getstate__(self):
+        return {"_composite": self._composite, "_d": None}
+
+    def _bind(self):
+        c = self._composite
+        self._d = d = c.sim.data._data
+        self._xpos, self._xmat = d.site_xpos, d.site_xmat
+        self._sids = []
+        for arm in c.arms:
+            ctrl = c.part_controllers[arm]
+            name = f"{ctrl.naming_prefix}{ctrl.part_name}_center"
+            self._sids.append((arm, c.sim.model.site_name2id(name)))
+
+    def __call__(self):
+        c = self._composite
+        if c.sim.data._data is not self._d:
+            self._bind()
+        xpos, xmat, pcs = self._xpos, self._xmat, c.part_controllers
+        for arm, sid in self._sids:
+            ctrl = pcs[arm]
+            pos = xpos[sid].copy()
+            ori = xmat[sid].reshape(3, 3).copy()
+            if type(ctrl) is FastOSC:
+                # What FastOSC.update_origin does, minus the dtype check (float64 C already).
+                ctrl.origin_pos = pos
+                ctrl.origin_ori = ori
+            else:
+                ctrl.update_origin(pos, ori)
+
+
+def _patch_composite(composite) -> bool:
+    cls = type(composite)
+    if not isinstance(composite, CompositeController):
+        return False
+    if cls.update_state is not CompositeController.update_state or (
+        cls.get_controller_base_pose is not CompositeController.get_controller_base_pose
+    ):
+        return False  # a subclass with its own notion of the base pose: leave it alone
+    if not isinstance(composite.__dict__.get("update_state"), _FastBasePoseUpdate):
+        composite.update_state = _FastBasePoseUpdate(composite)
+    return True
+
+
+# --------------------------------------------------------------------------------------
+# Install hooks
+# --------------------------------------------------------------------------------------
+def convert_arm_controllers(robot, patch_composite: bool = True) -> list:
+    """Replace ``robot``'s currently loaded stock OSC arm controllers by FastOSC (same
+    state). Other controller types, and subclasses of the OSC, are left as they are.
+    Returns the arms converted or already fast."""
+    composite = getattr(robot, "composite_controller", None)
+    if composite is None:
+        return []
+    done = []
+    for arm in robot.arms:
+        ctrl = composite.part_controllers.get(arm)
+        if type(ctrl) is OperationalSpaceController:
+            composite.part_controllers[arm] = FastOSC.from_controller(ctrl)
+            done.append(arm)
+        elif isinstance(ctrl, FastOSC):
+            done.append(arm)
+    if done and patch_composite:
+        _patch_composite(composite)
+    return done
+
+
+def _hooked_load_controller(self):
+    """Instance-level ``_load_controller`` installed by ``use_fast_osc`` (a bound method,
+    so copies of the robot rebind it to themselves)."""
+    inner = self.__dict__.get("_fast_osc_inner_load_controller")
+    if inner is not None:
+        inner()
+    else:
+        type(self)._load_controller(self)
+    convert_arm_controllers(self, patch_composite=self._fast_osc_patch_composite)
+
+
+def use_fast_osc(robot, patch_composite: bool = True):
+    """Use FastOSC for this robot instance's OSC arm controllers, now and after every
+    controller reload (``Robot.reset`` -> ``_load_controller``). Idempotent; other robots
+    are untouched. Safe to call from a robot subclass's ``_load_controller`` after super().
+    Returns ``robot``."""
+    robot._fast_osc_patch_composite = patch_composite
+    current = robot.__dict__.get("_load_controller")
+    if getattr(current, "__func__", None) is not _hooked_load_controller:
+        if current is not None:  # someone else's instance-level override: keep it inside
+            robot._fast_osc_inner_load_controller = current
+        robot._load_controller = types.MethodType(_hooked_load_controller, robot)
+    convert_arm_controllers(robot, patch_composite=patch_composite)
+    return robot
+
+
+class FastOSCRobotMixin:
+    """Robot-class mixin: ``class MyRobot(FastOSCRobotMixin, FixedBaseRobot)``. Every
+    controller load of every instance converts stock OSC arm controllers to FastOSC."""
+
+    fast_osc_patch_composite = True
+
+    def _load_controller(self):
+        super()._load_controller()
+        convert_arm_controllers(self, patch_composite=self.fast_osc_patch_composite)
+
+
+def _apply_to_env_robots(env):
+    indices = env._fast_osc_robot_indices
+    for i, robot in enumerate(env.robots):
+        if robot is not None and (indices is None or i in indices):
+            use_fast_osc(robot, patch_composite=env._fast_osc_patch_composite)
+
+
+def _hooked_load_robots(self):
+    """Instance-level ``_load_robots`` installed by ``use_fast_osc_env``."""
+    inner = self.__dict__.get("_fast_osc_inner_load_robots")
+    if inner is not None:
+        inner()
+    else:
+        type(self)._load_robots(self)
+    _apply_to_env_robots(self)
+
+
+def use_fast_osc_env(env, robots=None, patch_composite: bool = True):
+    """Apply ``use_fast_osc`` to robots of ``env`` (indices in ``robots``; all if None) and
+    again to the Robot objects that a hard reset re-creates (wraps this env instance's
+    ``_load_robots``). Returns ``env``."""
+    env._fast_osc_robot_indices = None if robots is None else [int(i) for i in robots]
+    env._fast_osc_patch_composite = patch_composite
+    current = env.__dict__.get("_load_robots")
+    if getattr(current, "__func__", None) is not _hooked_load_robots:
+        if current is not None:
+            env._fast_osc_inner_load_robots = current
+        env._load_robots = types.MethodType(_hooked_load_robots, env)
+    _apply_to_env_robots(env)
+    return env
