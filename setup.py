@@ -29,7 +29,7 @@ setup(
         ]
     },
     include_package_data=True,
-    install_requires=PINNED + ["h5py", "imageio", "tqdm"],
+    install_requires=PINNED + ["gymnasium", "h5py", "imageio", "numba", "tqdm"],
     extras_require={
         "test": ["pytest"],
     },
