@@ -14,5 +14,21 @@ if os.environ["MUJOCO_GL"] == "egl":
 
 __version__ = "0.1.0"
 
+import logging  # noqa: E402
+
+# robosuite logs at INFO to the console and warns on every import about optional packages
+# we do not use (a private macro file, robosuite_models, mink). Keep its real warnings.
+_ROBOSUITE_NOISE = ("private macro file", "setup_macros.py", "robosuite_models", "mink-based whole-body IK")
+
+
+def _robosuite_log_filter(record: logging.LogRecord) -> bool:
+    if record.levelno < logging.WARNING:
+        return False
+    return not any(text in record.getMessage() for text in _ROBOSUITE_NOISE)
+
+
+if not os.environ.get("MV_BENCH_ROBOSUITE_LOGS"):
+    logging.getLogger("robosuite_logs").addFilter(_robosuite_log_filter)
+
 from mv_bench.robots import mv_panda  # noqa: E402,F401  (registers MVPanda with robosuite)
 from mv_bench import tasks  # noqa: E402,F401  (registers the MV* tasks with robosuite)

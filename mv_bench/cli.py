@@ -3,6 +3,8 @@
     mv-bench quickstart                 # the main job, as far as the pipeline exists today
     mv-bench tasks                      # list the tasks
     mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
+    mv-bench collect --task door --view multiview --episodes 200 --out data/door_multiview.hdf5 --workers 2 --seed 0
+    mv-bench validate DATASET
 
 Bad input (an unknown task, a bad value) gets a one-line error and exit code 2.
 """
@@ -83,6 +85,28 @@ def quickstart(out_dir: str, steps: int = 30) -> None:
     print(f"views: {len(paths)} images in {os.path.join(out_dir, 'views')}")
 
 
+def _collect(args) -> int:
+    from mv_bench.data.collect import collect
+    from mv_bench.data.dataset import DEMO_COUNTS
+    from mv_bench.experts import DARTNoise
+    from mv_bench.tasks import env_name
+
+    env_name(args.task)
+    if args.episodes < 1 or args.workers < 1:
+        raise BadArgument("--episodes and --workers must be at least 1")
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    noise = DARTNoise(sigma=args.dart_sigma) if args.dart_sigma > 0 else None
+    report = collect(args.task, args.view, args.episodes, args.out, seed=args.seed, workers=args.workers,
+                     noise=noise, resume=args.resume, counts=args.demo_counts or DEMO_COUNTS)
+    print(f"{args.out}: {report.demos} demos from {report.attempts} attempts ({report.failures} failed), "
+          f"{report.steps} steps in {report.seconds:.0f} s ({report.steps_per_second:.1f} steps/s)")
+    return 0
+
+
+class BadArgument(ValueError):
+    """A bad command-line value (one-line error, exit 2)."""
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -93,9 +117,23 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
     p.add_argument("--yaws", nargs="*", type=float, default=list(DEFAULT_YAWS), help="base yaw offsets, radians")
     p.add_argument("--out", default="docs/views", help="output folder")
+    p = sub.add_parser("collect", help="collect scripted-expert demonstrations into a robomimic HDF5 file")
+    p.add_argument("--task", required=True)
+    p.add_argument("--view", choices=["fixed", "multiview"], required=True)
+    p.add_argument("--episodes", type=int, required=True, help="successful demos to keep")
+    p.add_argument("--out", required=True, help="output .hdf5 path")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dart-sigma", type=float, default=0.0, help="DART noise on executed actions (0: off)")
+    p.add_argument("--demo-counts", type=int, nargs="*", default=None, help="filter-key demo counts (default 25..200)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    p = sub.add_parser("validate", help="check a dataset against the mv_bench format")
+    p.add_argument("dataset")
+    p.add_argument("--replay", type=int, default=2, help="demos to replay (default 2)")
     args = parser.parse_args(argv)
 
     import mv_bench  # noqa: F401  (registers robot and tasks)
+    from mv_bench.data.dataset import DatasetError
     from mv_bench.tasks import TASKS, UnknownTaskError
 
     try:
@@ -107,7 +145,15 @@ def main(argv=None) -> int:
         elif args.command == "render-views":
             for path in render_views(_tasks(args.tasks), args.yaws, args.out):
                 print(path)
-    except UnknownTaskError as err:
+        elif args.command == "collect":
+            return _collect(args)
+        elif args.command == "validate":
+            from mv_bench.data.validate import validate
+
+            report = validate(args.dataset, replay_demos=args.replay)
+            print(report.text())
+            return 0 if report.ok else 1
+    except (UnknownTaskError, BadArgument, DatasetError) as err:
         print(f"mv-bench: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -191,6 +191,14 @@ class MVEnv(ManipulationEnv):
         """Place this episode's objects (and, for some tasks, the arm) using ``self.rng``.
         Called after the robot has been reset at its new base pose."""
 
+    def reset(self, seed=None):
+        """robosuite's reset. With ``seed``, the episode's randomness (base pose, objects,
+        arm start) is drawn from a fresh ``np.random.default_rng(seed)``, so an episode is
+        a function of its seed whatever the env did before."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        return super().reset()
+
     def _reset_internal(self):
         if not self.deterministic_reset:
             self.robots[0].set_base_pose(self._sample_base_pose())

@@ -1,0 +1,1 @@
+"""Demonstration data: robomimic-format datasets, collection and validation."""

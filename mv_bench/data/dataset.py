@@ -1,0 +1,191 @@
+"""Demonstration datasets in robomimic's HDF5 layout.
+
+Layout (what robomimic's scripts read)::
+
+    data/                      attrs: total, env_args (JSON), mv_bench (JSON: camera, seeds)
+      demo_<i>/                attrs: num_samples, model_file, base_pose, seed
+        obs/<key>              every observation key of the task, one row per step
+        next_obs/<key>
+        actions                (T, action_dim) the clean (recorded) actions
+        executed_actions       (T, action_dim) only with DART noise: the actions executed,
+                               which replay the states (``actions`` do not, then)
+        rewards, dones         (T,)
+        states                 (T, state_dim) flattened sim state before each action,
+                               the base joints included
+    mask/<filter key>          demo names, as bytes
+
+Filter keys: for each demo count N, ``N_demos`` holds the first N demos of one seeded
+permutation (so smaller sets are subsets of larger ones), and ``N_demos_train`` /
+``N_demos_valid`` an 80/20 split of those, by demo. (The paper holds out 20% of
+*transitions*; robomimic's filter keys split demos, which keeps whole trajectories out
+of training. See docs/data.md.)
+
+Writing is atomic and resumable: every finished demo goes to its own small file in
+``<out>.parts/`` (written under a temporary name, then renamed); ``finalize`` merges them
+into ``<out>`` through a temporary file and a rename. An interrupted collection therefore
+leaves no ``<out>`` and a ``.parts`` folder that ``DatasetWriter(..., resume=True)``
+continues from; never a half-written dataset.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+
+import h5py
+import numpy as np
+
+#: the default demo counts for filter keys: 25, 50, ..., 200 (the paper's grid)
+DEMO_COUNTS = tuple(range(25, 201, 25))
+
+
+class DatasetError(Exception):
+    """A dataset that is not what mv_bench expects (message is one line)."""
+
+
+def env_meta(env) -> dict:
+    """robomimic's ``env_args`` for an mv_bench env: ``env_name``, ``type`` (1:
+    robosuite) and the ``env_kwargs`` that rebuild it (robot, view, yaw range, controller,
+    rates), plus mv_bench's camera settings under ``camera``."""
+    controller = env.robots[0].composite_controller_config
+    return {
+        "env_name": type(env).__name__,
+        "type": 1,
+        "env_version": _robosuite_version(),
+        "env_kwargs": {
+            "robots": "MVPanda",
+            "view": env.view,
+            "base_yaw_range": list(env.base_yaw_range) if env.base_yaw_range is not None else None,
+            "controller_configs": _jsonable(controller),
+            "control_freq": env.control_freq,
+            "horizon": env.horizon,
+            "reward_shaping": env.reward_shaping,
+            "has_offscreen_renderer": True,
+            "use_camera_obs": False,
+        },
+        "camera": _jsonable(env.camera_metadata()),
+    }
+
+
+def _robosuite_version():
+    import robosuite
+
+    return robosuite.__version__
+
+
+def _jsonable(value):
+    return json.loads(json.dumps(value, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def filter_keys(demo_names, counts, seed) -> dict:
+    """Nested demo subsets and their 80/20 train/valid splits (see module docstring)."""
+    order = [demo_names[i] for i in np.random.default_rng(seed).permutation(len(demo_names))]
+    keys = {}
+    for n in sorted(set(counts)):
+        if n > len(order):
+            continue
+        subset = order[:n]
+        n_valid = max(1, int(round(0.2 * n))) if n > 1 else 0
+        keys[f"{n}_demos"] = subset
+        keys[f"{n}_demos_train"] = subset[: n - n_valid]
+        keys[f"{n}_demos_valid"] = subset[n - n_valid:]
+    return keys
+
+
+class DatasetWriter:
+    """Writes demos for ``out`` into ``out.parts/`` and merges them on ``finalize``.
+
+    Args:
+        out: the dataset path (``.hdf5``).
+        meta: ``env_meta(env)``.
+        resume: continue an interrupted collection in ``out.parts/`` (its meta must
+            match); otherwise an existing ``.parts`` folder or ``out`` is an error.
+    """
+
+    def __init__(self, out: str, meta: dict, resume: bool = False):
+        self.out = out
+        self.parts = out + ".parts"
+        self.meta = meta
+        if os.path.exists(out):
+            raise DatasetError(f"{out} exists; choose another path or remove it")
+        meta_path = os.path.join(self.parts, "meta.json")
+        if os.path.isdir(self.parts):
+            if not resume:
+                raise DatasetError(f"{self.parts} holds an interrupted collection; pass --resume to continue it")
+            with open(meta_path) as f:
+                if json.load(f) != _jsonable(meta):
+                    raise DatasetError(f"{self.parts} was collected with other settings; cannot resume it")
+            for stale in glob.glob(os.path.join(self.parts, "*.tmp")):
+                os.remove(stale)
+        else:
+            os.makedirs(self.parts)
+            _atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+
+    def done_attempts(self) -> list:
+        """The attempt indices of the demos written so far, in order."""
+        return sorted(int(os.path.basename(p)[5:-5]) for p in glob.glob(os.path.join(self.parts, "demo_*.hdf5")))
+
+    def add(self, attempt: int, episode: dict) -> None:
+        """Write one successful episode (``mv_bench.experts.run_episode``'s record),
+        identified by its attempt index."""
+        path = os.path.join(self.parts, f"demo_{attempt:07d}.hdf5")
+        tmp = path + ".tmp"
+        with h5py.File(tmp, "w") as f:
+            _write_demo(f.create_group("demo"), episode)
+        os.replace(tmp, path)
+
+    def finalize(self, seed: int, counts=DEMO_COUNTS, extra_attrs=None) -> int:
+        """Merge the parts into ``out`` (atomically), with filter keys; remove the parts.
+        Returns the number of demos."""
+        parts = sorted(glob.glob(os.path.join(self.parts, "demo_*.hdf5")))
+        if not parts:
+            raise DatasetError(f"no demos in {self.parts}")
+        tmp = self.out + ".tmp"
+        names = [f"demo_{i}" for i in range(len(parts))]
+        with h5py.File(tmp, "w") as f:
+            data = f.create_group("data")
+            total = 0
+            for name, part in zip(names, parts):
+                with h5py.File(part, "r") as p:
+                    p.copy("demo", data, name=name)
+                total += int(data[name].attrs["num_samples"])
+            data.attrs["total"] = total
+            data.attrs["env_args"] = json.dumps({k: v for k, v in self.meta.items() if k != "camera"})
+            data.attrs["mv_bench"] = json.dumps(dict(camera=self.meta["camera"], seed=seed, **(extra_attrs or {})))
+            mask = f.create_group("mask")
+            for key, demos in filter_keys(names, list(counts) + [len(names)], seed).items():
+                mask.create_dataset(key, data=np.array(demos, dtype="S"))
+        os.replace(tmp, self.out)
+        shutil.rmtree(self.parts)
+        return len(names)
+
+
+def _write_demo(group, episode: dict) -> None:
+    T = len(episode["actions"])
+    group.attrs["num_samples"] = T
+    group.attrs["model_file"] = episode["model_file"]
+    group.attrs["base_pose"] = np.asarray(episode["base_pose"], dtype=np.float64)
+    group.attrs["seed"] = int(episode.get("seed", -1))
+    actions = np.asarray(episode["actions"], dtype=np.float64)
+    group.create_dataset("actions", data=actions)
+    executed = np.asarray(episode.get("executed_actions", actions), dtype=np.float64)
+    if not np.array_equal(executed, actions):
+        group.create_dataset("executed_actions", data=executed)
+    group.create_dataset("rewards", data=np.asarray(episode["rewards"], dtype=np.float64))
+    group.create_dataset("dones", data=np.asarray(episode["dones"], dtype=np.int64))
+    group.create_dataset("states", data=np.asarray(episode["states"], dtype=np.float64))
+    for which in ("obs", "next_obs"):
+        obs_group = group.create_group(which)
+        for key in episode[which][0]:
+            stacked = np.stack([np.asarray(o[key]) for o in episode[which]])
+            # images (T, H, W, C) compress well with lzf, one chunk per step
+            kwargs = {"compression": "lzf", "chunks": (1,) + stacked.shape[1:]} if stacked.ndim == 4 else {}
+            obs_group.create_dataset(key, data=stacked, **kwargs)
+
+
+def _atomic_write_text(path: str, text: str) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)

@@ -1,0 +1,60 @@
+"""Scripted experts, one per task, that use privileged simulator state and output the
+actions a policy would (see ``mv_bench.experts.base``)."""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from mv_bench.experts.base import DARTNoise, Expert
+from mv_bench.tasks import env_name
+
+#: robosuite env name -> "module:Class" of its expert (imported on first use)
+EXPERTS = {
+    "MVLift": "mv_bench.experts.lift:LiftExpert",
+    "MVStack": "mv_bench.experts.stack:StackExpert",
+}
+
+
+def make_expert(env, rng: np.random.Generator, noise: DARTNoise | None = None) -> Expert:
+    """The expert for ``env``'s task."""
+    name = type(env).__name__
+    if name not in EXPERTS:
+        raise KeyError(f"no scripted expert for {name}; experts exist for: {', '.join(sorted(EXPERTS))}")
+    module, cls = EXPERTS[name].split(":")
+    return getattr(importlib.import_module(module), cls)(env, rng, noise)
+
+
+def run_episode(env, expert: Expert, seed: int | None = None, record: bool = False):
+    """Roll out one episode from ``env.reset(seed=seed)``. Returns ``(success, steps, episode)``;
+    ``episode`` is None unless ``record``, else a dict of per-step lists: ``obs`` (before
+    each action), ``next_obs``, ``actions`` (the clean actions), ``executed_actions``
+    (what was sent to the env: the clean ones plus any DART noise), ``rewards``, ``dones``,
+    ``states`` (flattened sim state before each action), plus ``model_file`` (the env's
+    MJCF XML) and ``base_pose``."""
+    obs = env.reset(seed=seed)
+    expert.reset(obs)
+    episode = None
+    if record:
+        episode = dict(obs=[], next_obs=[], actions=[], executed_actions=[], rewards=[], dones=[], states=[],
+                       model_file=env.sim.model.get_xml(), base_pose=np.asarray(obs["base_pose"]).copy())
+    success, steps, done = False, 0, False
+    while not done:
+        executed, clean = expert.act(obs)
+        state = env.sim.get_state().flatten() if record else None
+        next_obs, reward, done, info = env.step(executed)
+        steps += 1
+        success = success or bool(info.get("success", False))
+        if record:
+            episode["obs"].append(obs)
+            episode["next_obs"].append(next_obs)
+            episode["actions"].append(clean)
+            episode["executed_actions"].append(executed)
+            episode["rewards"].append(float(reward))
+            episode["dones"].append(bool(done))
+            episode["states"].append(state)
+        obs = next_obs
+    return success, steps, episode
+
+
+__all__ = ["DARTNoise", "Expert", "EXPERTS", "make_expert", "run_episode", "env_name"]
