@@ -4,6 +4,8 @@ Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
 from mv_bench.tasks.base import VIEWS, MVEnv
+from mv_bench.tasks.door import MVDoor
+from mv_bench.tasks.drawer import MVDrawer
 from mv_bench.tasks.lift import MVLift
 from mv_bench.tasks.stack import MVStack
 
@@ -11,6 +13,8 @@ from mv_bench.tasks.stack import MVStack
 TASKS = {
     "lift": MVLift.__name__,
     "stack": MVStack.__name__,
+    "door": MVDoor.__name__,
+    "drawer": MVDrawer.__name__,
 }
 
 

@@ -1,0 +1,501 @@
+"""A cabinet fixed in the world, shared by MVDoor and MVDrawer.
+
+Everything here is built from boxes and cylinders in WORLD coordinates (metres). A cabinet
+is a carcass (top, bottom, left, right and back panels, standing on a plinth) whose open
+front faces -x, i.e. the nominal base, which stands in front of it facing +x. The tasks
+add the moving front into that opening:
+
+* ``add_door``: an overlay door hinged on a vertical axis at its -y edge (the right edge
+  seen from the robot). Its joint angle is 0 when closed and grows as the free edge swings
+  out towards the robot and over to -y, away from the side of the arc where the base
+  spends most of the multiview range.
+* ``add_drawer``: a drawer (front panel, bottom, sides and back) on a slide joint whose
+  position is the opening, 0 when closed and growing as the drawer comes out along -x.
+
+Both fronts carry a bright orange U-shaped pull handle near their TOP edge: a horizontal
+bar (a cylinder along the front's width) on two square standoffs, with a 6.5 cm gap between
+the bar and the front. The gripper comes down on it from above: the hand passes over the
+front's top edge (the bar's centre is 1.5 cm below it), so the bar can be grasped with one
+finger in the gap or hooked by putting the (closed) fingers into the gap and pulling; the
+standoffs stop a hooked gripper from sliding off the ends of the bar.
+
+Geoms: each solid part has a visual geom (group 1, no contacts, flat colour) and a
+collision geom (group 0) of the same shape with alpha 0, which MuJoCo does not draw.
+Contacts between the moving front and the carcass are excluded (``exclude`` world/front),
+and the parts keep a few millimetres of clearance, so the joints' damping and friction
+alone resist the motion.
+
+Also here: ``HandleExpert``, the privileged scripted policy both tasks' experts build on
+(OSC delta actions from the privileged handle pose), and the clearance check the tests
+use (``min_clearance_to_base``: fixture boxes against the base's footprint boxes over
+the arc of base poses).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from robosuite.utils.mjcf_utils import new_body, new_element, new_joint
+from robosuite.utils.transform_utils import mat2quat, quat2axisangle, quat2mat
+
+CARCASS_RGBA = (0.42, 0.30, 0.22, 1.0)  # dark wood
+INTERIOR_RGBA = (0.22, 0.16, 0.12, 1.0)  # the inside, darker (visible once open)
+FRONT_RGBA = (0.45, 0.62, 0.80, 1.0)  # pale blue door / drawer front (the arm is white)
+HANDLE_RGBA = (1.0, 0.50, 0.0, 1.0)  # bright orange
+PLINTH_RGBA = (0.25, 0.25, 0.27, 1.0)
+
+#: panel thickness of the carcass
+PANEL_T = 0.018
+#: thickness of the door slab / drawer front
+FRONT_T = 0.02
+#: gap between the carcass front edges and the back face of a closed front
+FRONT_GAP = 0.003
+#: handle: bar radius, half length (centre to standoff centre), distance from the front's
+#: outer face to the bar's axis, standoff half width, and the bar's depth below the front's
+#: top edge
+HANDLE_BAR_RADIUS = 0.01
+HANDLE_HALF_LENGTH = 0.05
+HANDLE_STANDOFF = 0.075
+HANDLE_POST_HALF = 0.008
+HANDLE_BELOW_TOP = 0.015
+
+_FRICTION = "1 0.005 0.0001"
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{float(x):.6g}" for x in np.atleast_1d(v))
+
+
+def add_solid(parent, name, gtype, pos, size, rgba, quat=None, collide=True):
+    """A visual geom (group 1) plus, if ``collide``, an invisible collision geom (group 0)
+    of the same shape, both children of ``parent`` at ``pos`` (its frame)."""
+    common = dict(type=gtype, pos=_fmt(pos), size=_fmt(size))
+    if quat is not None:
+        common["quat"] = _fmt(quat)
+    parent.append(new_element("geom", name=f"{name}_visual", rgba=_fmt(rgba), group="1", contype="0",
+                              conaffinity="0", **common))
+    if collide:
+        parent.append(new_element("geom", name=name, rgba="0 0 0 0", group="0", friction=_FRICTION, **common))
+
+
+@dataclass(frozen=True)
+class Carcass:
+    """The fixed box of a cabinet, world frame. The front opening is the plane
+    x = ``front_x``; the carcass extends back to ``front_x + depth``, across
+    ``centre_y +- width / 2`` and from ``bottom_z`` (its bottom panel's underside, on a
+    plinth) to ``top_z`` (its top panel's upper face)."""
+
+    front_x: float
+    centre_y: float
+    bottom_z: float
+    top_z: float
+    width: float
+    depth: float
+    t: float = PANEL_T
+
+    @property
+    def back_x(self) -> float:
+        return self.front_x + self.depth
+
+    @property
+    def y_range(self) -> tuple:
+        return (self.centre_y - self.width / 2, self.centre_y + self.width / 2)
+
+    @property
+    def inner_y_range(self) -> tuple:
+        lo, hi = self.y_range
+        return (lo + self.t, hi - self.t)
+
+    @property
+    def inner_z_range(self) -> tuple:
+        return (self.bottom_z + self.t, self.top_z - self.t)
+
+
+def add_carcass(worldbody, name: str, c: Carcass, plinth_inset=0.03) -> None:
+    """The carcass panels and a plinth under it (visual only: nothing reaches down there,
+    and it is set back ``plinth_inset`` from the front and the sides)."""
+    cx = c.front_x + c.depth / 2
+    t = c.t
+    height = c.top_z - c.bottom_z
+    zc = (c.top_z + c.bottom_z) / 2
+    lo, hi = c.y_range
+    add_solid(worldbody, f"{name}_top", "box", (cx, c.centre_y, c.top_z - t / 2), (c.depth / 2, c.width / 2, t / 2),
+              CARCASS_RGBA)
+    add_solid(worldbody, f"{name}_bottom", "box", (cx, c.centre_y, c.bottom_z + t / 2),
+              (c.depth / 2, c.width / 2, t / 2), CARCASS_RGBA)
+    for side, y in (("left", hi - t / 2), ("right", lo + t / 2)):
+        add_solid(worldbody, f"{name}_{side}", "box", (cx, y, zc), (c.depth / 2, t / 2, height / 2), CARCASS_RGBA)
+    add_solid(worldbody, f"{name}_back", "box", (c.back_x - t / 2, c.centre_y, zc), (t / 2, c.width / 2, height / 2),
+              INTERIOR_RGBA)
+    if c.bottom_z > 0:
+        add_solid(worldbody, f"{name}_plinth", "box", (cx + plinth_inset / 2, c.centre_y, c.bottom_z / 2),
+                  ((c.depth - plinth_inset) / 2, c.width / 2 - plinth_inset, c.bottom_z / 2), PLINTH_RGBA,
+                  collide=False)
+
+
+def add_handle(parent, name: str, centre, axis="y") -> object:
+    """A U-shaped pull handle as a child body of ``parent`` whose frame is the bar's
+    centre (a site ``{name}_site`` marks it), in ``parent``'s frame. The bar runs along
+    ``axis`` of that frame; the standoffs reach +x from the bar to the front's outer face
+    (the front lies at +x of the handle). Returns the handle body."""
+    assert axis == "y"
+    body = new_body(name=name, pos=_fmt(centre))
+    r, L, s, p = HANDLE_BAR_RADIUS, HANDLE_HALF_LENGTH, HANDLE_STANDOFF, HANDLE_POST_HALF
+    add_solid(body, f"{name}_bar", "cylinder", (0, 0, 0), (r, L + p), HANDLE_RGBA, quat=(0.7071068, 0.7071068, 0, 0))
+    for k, y in enumerate((-L, L)):
+        add_solid(body, f"{name}_post{k}", "box", (s / 2, y, 0), (s / 2, p, p), HANDLE_RGBA)
+    body.append(new_element("site", name=f"{name}_site", pos="0 0 0", size="0.01", rgba="1 0 0 0", group="3"))
+    return body
+
+
+@dataclass(frozen=True)
+class DoorSpec:
+    """An overlay door covering the whole front of ``carcass``. ``angle_max``: the hinge's
+    upper limit (radians); damping (N m s / rad) and frictionloss (N m) of the hinge."""
+
+    carcass: Carcass
+    angle_max: float = np.deg2rad(125.0)
+    damping: float = 1.0
+    frictionloss: float = 0.3
+    handle_from_edge: float = 0.075
+
+    @property
+    def thickness(self) -> float:
+        return FRONT_T
+
+    @property
+    def width(self) -> float:
+        return self.carcass.width
+
+    @property
+    def height(self) -> float:
+        return self.carcass.top_z - self.carcass.bottom_z + 0.005
+
+    @property
+    def hinge_xy(self) -> np.ndarray:
+        """World (x, y) of the hinge axis: mid-thickness of the closed door, at its -y edge."""
+        return np.array([self.carcass.front_x - FRONT_GAP - FRONT_T / 2, self.carcass.y_range[0]])
+
+    @property
+    def bottom_z(self) -> float:
+        return self.carcass.bottom_z
+
+    @property
+    def top_z(self) -> float:
+        return self.bottom_z + self.height
+
+    @property
+    def handle_local(self) -> np.ndarray:
+        """Handle bar centre in the door body's frame: origin on the hinge axis at the
+        door's bottom edge, axes those of the world when the door is closed."""
+        return np.array([-(FRONT_T / 2 + HANDLE_STANDOFF), self.width - self.handle_from_edge,
+                         self.height - HANDLE_BELOW_TOP])
+
+    def handle_pos(self, angle: float) -> np.ndarray:
+        """World position of the handle bar's centre at hinge angle ``angle`` (radians)."""
+        c, s = np.cos(angle), np.sin(angle)
+        x, y, z = self.handle_local
+        hx, hy = self.hinge_xy
+        return np.array([hx + c * x - s * y, hy + s * x + c * y, self.bottom_z + z])
+
+
+def add_door(worldbody, name: str, spec: DoorSpec):
+    """The door body (hinge joint ``{name}_hinge``) with its handle (body ``{name}_handle``).
+    Returns (door body, handle body)."""
+    hx, hy = spec.hinge_xy
+    body = new_body(name=name, pos=_fmt((hx, hy, spec.bottom_z)))
+    body.append(new_element("inertial", None, pos=_fmt((0, spec.width / 2, spec.height / 2)), mass="2.0",
+                            diaginertia=_fmt((0.05, 0.03, 0.03))))
+    body.append(new_joint(name=f"{name}_hinge", type="hinge", axis="0 0 1", pos="0 0 0", limited="true",
+                          range=_fmt((0.0, spec.angle_max)), damping=_fmt(spec.damping),
+                          frictionloss=_fmt(spec.frictionloss), armature="0.01"))
+    add_solid(body, f"{name}_panel", "box", (0, spec.width / 2, spec.height / 2),
+              (spec.thickness / 2, spec.width / 2, spec.height / 2), FRONT_RGBA)
+    handle = add_handle(body, f"{name}_handle", spec.handle_local)
+    body.append(handle)
+    worldbody.append(body)
+    return body, handle
+
+
+@dataclass(frozen=True)
+class DrawerSpec:
+    """A drawer in ``carcass`` whose front overlays the whole carcass front; it slides out
+    along -x by up to ``travel``. damping (N s / m) and frictionloss (N) of the slide."""
+
+    carcass: Carcass
+    travel: float = 0.25
+    box_depth: float = 0.32
+    damping: float = 10.0
+    frictionloss: float = 2.0
+    clearance: float = 0.004
+
+    @property
+    def front_x(self) -> float:
+        """World x of the closed front panel's centre plane."""
+        return self.carcass.front_x - FRONT_GAP - FRONT_T / 2
+
+    @property
+    def height(self) -> float:
+        return self.carcass.top_z - self.carcass.bottom_z + 0.005
+
+    @property
+    def handle_local(self) -> np.ndarray:
+        """Handle bar centre in the drawer body's frame (origin at the closed front panel's
+        centre plane, at the carcass' centre y and bottom height; world axes)."""
+        return np.array([-(FRONT_T / 2 + HANDLE_STANDOFF), 0.0, self.height - HANDLE_BELOW_TOP])
+
+    def handle_pos(self, opening: float) -> np.ndarray:
+        """World position of the handle bar's centre at slide position ``opening`` (m)."""
+        x, y, z = self.handle_local
+        return np.array([self.front_x + x - opening, self.carcass.centre_y + y, self.carcass.bottom_z + z])
+
+
+def add_drawer(worldbody, name: str, spec: DrawerSpec):
+    """The drawer body (slide joint ``{name}_slide``, axis -x) with its handle (body
+    ``{name}_handle``). Returns (drawer body, handle body)."""
+    c = spec.carcass
+    body = new_body(name=name, pos=_fmt((spec.front_x, c.centre_y, c.bottom_z)))
+    body.append(new_element("inertial", None, pos=_fmt((spec.box_depth / 2, 0, 0.06)), mass="1.5",
+                            diaginertia=_fmt((0.02, 0.02, 0.02))))
+    body.append(new_joint(name=f"{name}_slide", type="slide", axis="-1 0 0", pos="0 0 0", limited="true",
+                          range=_fmt((0.0, spec.travel)), damping=_fmt(spec.damping),
+                          frictionloss=_fmt(spec.frictionloss), armature="0.05"))
+    add_solid(body, f"{name}_front", "box", (0, 0, spec.height / 2), (FRONT_T / 2, c.width / 2, spec.height / 2),
+              FRONT_RGBA)
+    # the box behind the front: inside the carcass opening with clearance all round
+    ylo, yhi = c.inner_y_range
+    zlo, zhi = c.inner_z_range
+    k, t = spec.clearance, 0.012
+    half_w = (yhi - ylo) / 2 - k
+    box_h = (zhi - zlo) - 2 * k - 0.02
+    z0 = zlo - c.bottom_z + k
+    x0 = FRONT_T / 2 + FRONT_GAP + k  # behind the carcass front plane
+    d = spec.box_depth
+    yc = (ylo + yhi) / 2 - c.centre_y
+    add_solid(body, f"{name}_box_bottom", "box", (x0 + d / 2, yc, z0 + t / 2), (d / 2, half_w, t / 2), INTERIOR_RGBA)
+    for side, sy in (("left", 1), ("right", -1)):
+        add_solid(body, f"{name}_box_{side}", "box", (x0 + d / 2, yc + sy * (half_w - t / 2), z0 + box_h / 2),
+                  (d / 2, t / 2, box_h / 2), FRONT_RGBA)
+    add_solid(body, f"{name}_box_back", "box", (x0 + d - t / 2, yc, z0 + box_h / 2), (t / 2, half_w, box_h / 2),
+              FRONT_RGBA)
+    handle = add_handle(body, f"{name}_handle", spec.handle_local)
+    body.append(handle)
+    worldbody.append(body)
+    return body, handle
+
+
+def exclude_contacts_with_world(arena, body_name: str) -> None:
+    """No contacts between the fixed world geoms (carcass, floor) and ``body_name``."""
+    arena.contact.append(new_element("exclude", None, body1="world", body2=body_name))
+
+
+# --- scripted control helpers (privileged experts) ------------------------------------------
+def topdown_grasp_R(yaw: float) -> np.ndarray:
+    """World rotation of the grip site for a top-down grasp of a handle bar on a front
+    whose outward normal is (-cos yaw, -sin yaw, 0): site z down, site x (the fingers'
+    closing axis) along the front's inward normal (cos yaw, sin yaw, 0)."""
+    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def base_frame_from_obs(obs) -> tuple:
+    """(R_WB, p_WB) from the privileged ``base_pose`` observation (x, y, z, yaw)."""
+    x, y, z, yaw = np.asarray(obs["base_pose"], float)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, z])
+
+
+def osc_delta_action(obs, target_pos_B, target_R_B, grip: float, pos_scale=0.03, rot_scale=0.25) -> np.ndarray:
+    """The 7-dim OSC_POSE delta action (base frame) that moves the grip site towards
+    ``target_pos_B`` / ``target_R_B`` as fast as the action bounds allow, plus ``grip``
+    (-1 open, 1 close)."""
+    eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
+    R_eef = quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float))
+    dpos = np.clip((np.asarray(target_pos_B, float) - eef) / pos_scale, -1.0, 1.0)
+    drot = np.clip(quat2axisangle(mat2quat(target_R_B @ R_eef.T)) / rot_scale, -1.0, 1.0)
+    return np.concatenate([dpos, drot, [grip]])
+
+
+class HandleExpert:
+    """A privileged scripted policy for the cabinet tasks: go above the handle bar with
+    the hand pointing down and the fingers closing across the bar, descend, close the
+    gripper on the bar, then pull along the front's path. Subclasses give the path
+    (``pull_target``: world position of the handle a step ahead and the front's yaw there).
+
+    ``mode="hook"`` instead keeps the gripper closed, turns the hand so that the closed
+    fingers lie along the bar, puts them into the gap behind the bar and pulls with them.
+
+    Uses the privileged observations ``base_pose``, ``handle_pos`` and the task's joint
+    observation, and MVEnv's ``robot0_base_to_eef_pos/quat``.
+    """
+
+    #: grip-site height above the bar's centre for the pre-grasp, and at the grasp (m)
+    above, grasp_dz = 0.07, -0.003
+    #: grasp point offset from the bar's centre along the front's outward normal (m):
+    #: keeps the inner finger clear of the front
+    grasp_out = 0.004
+    close_steps = 6
+
+    def __init__(self, env, mode="grasp"):
+        if mode not in ("grasp", "hook"):
+            raise ValueError(f"mode must be 'grasp' or 'hook', got {mode!r}")
+        self.env, self.mode = env, mode
+        self.phase, self._t = "approach", 0
+        if mode == "hook":
+            # fingertips in the middle of the gap behind the bar, a little lower
+            self.grasp_out = -(HANDLE_BAR_RADIUS + (HANDLE_STANDOFF - HANDLE_BAR_RADIUS - FRONT_T / 2) / 2)
+            self.grasp_dz = -0.012
+            self.close_steps = 0
+
+    def joint_value(self, obs) -> float:
+        raise NotImplementedError
+
+    def front_yaw(self, q: float) -> float:
+        """Yaw of the front's inward normal at joint value ``q`` (radians)."""
+        raise NotImplementedError
+
+    def pull_target(self, q: float):
+        """World handle position to pull towards and the front yaw there."""
+        raise NotImplementedError
+
+    def act(self, obs) -> np.ndarray:
+        R_WB, p_WB = base_frame_from_obs(obs)
+        to_B = lambda p: R_WB.T @ (np.asarray(p, float) - p_WB)  # noqa: E731
+        q = self.joint_value(obs)
+        yaw = self.front_yaw(q)
+        handle = np.asarray(obs["handle_pos"], float)
+        n_out = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        grasp = handle + self.grasp_out * n_out + np.array([0.0, 0.0, self.grasp_dz])
+        eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
+        grip = 1.0 if self.mode == "hook" else -1.0
+        if self.phase == "approach":
+            target = grasp + np.array([0.0, 0.0, self.above - self.grasp_dz])
+            if np.linalg.norm(to_B(target) - eef) < 0.012:
+                self.phase = "descend"
+        elif self.phase == "descend":
+            target = grasp
+            if np.linalg.norm(to_B(target) - eef) < 0.006:
+                self.phase, self._t = "close", 0
+        elif self.phase == "close":
+            target, grip = grasp, 1.0
+            self._t += 1
+            if self._t >= self.close_steps:
+                self.phase = "pull"
+        else:
+            grip = 1.0
+            ahead, yaw = self.pull_target(q)
+            # keep the current grasp offset while moving the handle along its path
+            target = np.asarray(ahead, float) + (grasp - handle)
+        hand_yaw = yaw + (np.pi / 2 if self.mode == "hook" else 0.0)
+        return osc_delta_action(obs, to_B(target), R_WB.T @ topdown_grasp_R(hand_yaw), grip)
+
+
+# --- clearance checks (used by the tests) -------------------------------------------------
+def upright_boxes(boxes) -> dict:
+    """Stack (centre, R, half) boxes that have one axis vertical into arrays for
+    ``separation``: xy centres (N, 2), horizontal unit axes (N, 2, 2), their half sizes
+    (N, 2) and z intervals (N, 2). Raises ValueError for a box with no vertical axis."""
+    cs, us, hs, zs = [], [], [], []
+    for c, R, h in boxes:
+        R, h = np.asarray(R, float), np.asarray(h, float)
+        k = int(np.argmax(np.abs(R[2])))
+        if abs(R[2, k]) < 0.999:
+            raise ValueError("box is not upright (no axis within 2.6 deg of vertical)")
+        others = [i for i in range(3) if i != k]
+        cs.append(np.asarray(c, float)[:2])
+        us.append(np.stack([R[:2, i] / np.linalg.norm(R[:2, i]) for i in others]))
+        hs.append(h[others])
+        zs.append((c[2] - h[k], c[2] + h[k]))
+    return dict(c=np.array(cs), u=np.array(us), h=np.array(hs), z=np.array(zs))
+
+
+def separation(a: dict, b: dict) -> np.ndarray:
+    """(Na, Nb) lower bounds on the distance between upright boxes (``upright_boxes``):
+    the largest gap along z or along any of the four separating axes of the two
+    footprints. Positive: disjoint; <= 0: they overlap."""
+    d = b["c"][None, :, :] - a["c"][:, None, :]  # (Na, Nb, 2)
+    ua = [np.broadcast_to(a["u"][:, None, i, :], d.shape) for i in range(2)]  # a's axes, (Na, Nb, 2) each
+    ub = [np.broadcast_to(b["u"][None, :, i, :], d.shape) for i in range(2)]
+    dot = lambda p, q: np.einsum("abk,abk->ab", p, q)  # noqa: E731
+    gaps = [np.maximum(a["z"][:, None, 0] - b["z"][None, :, 1], b["z"][None, :, 0] - a["z"][:, None, 1])]
+    for n in ua + ub:
+        ra = sum(a["h"][:, None, i] * np.abs(dot(ua[i], n)) for i in range(2))
+        rb = sum(b["h"][None, :, i] * np.abs(dot(ub[i], n)) for i in range(2))
+        gaps.append(np.abs(dot(d, n)) - ra - rb)
+    return np.max(gaps, axis=0)
+
+
+def base_footprint_local(sim, base_body_id) -> list:
+    """The base's box geoms (chassis, arm column, mast, bracket, camera housing) as
+    (centre, R, half) in the base body's frame, read from the model."""
+    import mujoco
+
+    m, d = sim.model._model, sim.data._data
+    R_WB, p_WB = d.xmat[base_body_id].reshape(3, 3), d.xpos[base_body_id]
+    out = []
+    for g in range(m.ngeom):
+        b = m.geom_bodyid[g]
+        if (b == base_body_id or m.body_parentid[b] == base_body_id) and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            out.append((R_WB.T @ (d.geom_xpos[g] - p_WB), R_WB.T @ d.geom_xmat[g].reshape(3, 3), m.geom_size[g].copy()))
+    return out
+
+
+def footprint_boxes_world(local_boxes, base_pose) -> list:
+    """``local_boxes`` (from ``base_footprint_local``) in the world at ``base_pose`` (a
+    BasePose): list of (centre, R, half)."""
+    T = base_pose.as_matrix()
+    return [(T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ R, h) for c, R, h in local_boxes]
+
+
+def sim_box_geoms(sim, prefixes) -> list:
+    """(centre, R, half) of every box and cylinder geom (visual or collision) whose name
+    starts with one of ``prefixes``, in the current simulator state; a cylinder as its
+    bounding box."""
+    import mujoco
+
+    m, d = sim.model._model, sim.data._data
+    out = []
+    for g in range(m.ngeom):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+        if not name.startswith(tuple(prefixes)):
+            continue
+        size = m.geom_size[g]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            half = size.copy()
+        elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            half = np.array([size[0], size[0], size[1]])
+        else:
+            continue
+        out.append((d.geom_xpos[g].copy(), d.geom_xmat[g].reshape(3, 3).copy(), half))
+    return out
+
+
+def min_clearance_to_base(env, prefixes, set_joint, joint_values, yaw_offsets, pos_noise=0.02, yaw_noise=0.02):
+    """Smallest ``separation`` (metres; > 0 means clear) between the geoms named with
+    ``prefixes`` and the base's footprint boxes, over every joint value in
+    ``joint_values`` (applied with ``set_joint``) and every base pose on ``env``'s arc at
+    the yaw offsets ``yaw_offsets``, moved by each corner and the centre of the view
+    noise (+-``pos_noise`` in x and y, +-``yaw_noise`` in yaw)."""
+    from mv_bench.robots.placement import BasePose
+
+    local = base_footprint_local(env.sim, env.robots[0].base_body_id)
+    feet = []
+    for phi in yaw_offsets:
+        bp = env.base_pose_for_yaw(float(phi))
+        for dx in (-pos_noise, 0.0, pos_noise):
+            for dy in (-pos_noise, 0.0, pos_noise):
+                for dyaw in (-yaw_noise, 0.0, yaw_noise):
+                    feet += footprint_boxes_world(local, BasePose(bp.x + dx, bp.y + dy, bp.z, bp.yaw + dyaw))
+    feet = upright_boxes(feet)
+    worst = np.inf
+    for q in joint_values:
+        set_joint(q)
+        worst = min(worst, float(separation(upright_boxes(sim_box_geoms(env.sim, prefixes)), feet).min()))
+    return worst
+
+
+__all__ = ["Carcass", "DoorSpec", "DrawerSpec", "add_carcass", "add_door", "add_drawer", "add_handle", "add_solid",
+           "exclude_contacts_with_world", "upright_boxes", "separation", "base_footprint_local",
+           "footprint_boxes_world", "sim_box_geoms", "min_clearance_to_base", "topdown_grasp_R", "osc_delta_action",
+           "HandleExpert", "HANDLE_RGBA"]

@@ -1,0 +1,189 @@
+"""MVDoor: grasp a cabinet door's handle and open the door more than 90 degrees (the
+paper's *DoorSim*: "grasp door handle, open > 90 deg").
+
+Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` =
+(0.55, 0, 0.80), and the nominal base, yaw 0, stands at about (-0.036, 0.032) facing +x):
+  * a cabinet FIXED in the world (``mv_bench.tasks.cabinet``): a carcass 0.34 wide
+    (y in [-0.07, 0.27]), 0.36 deep (x in [0.70, 1.06]), from z = 0.42 to 0.81, on a plinth,
+    its open front facing the base (-x);
+  * an overlay door, 0.34 x 0.395 x 0.02, hinged on a vertical axis at (0.687, -0.07) (its
+    -y edge, the right edge seen from the robot). Hinge range [0, 125] deg, damping 1 N m s
+    / rad and friction 0.3 N m, so it stays where it is left and does not swing freely. Its
+    free edge swings out towards the robot and over to -y, away from the side of the arc
+    where the base spends most of the multiview range;
+  * a bright orange U-shaped handle near the door's top edge, 7.5 cm in from the free
+    edge: a horizontal bar (2 cm thick, 11.6 cm long) on two standoffs, its centre
+    7.5 cm out from the door's face and 1.5 cm below the door's top edge, at
+    ``HANDLE_CLOSED`` = (0.602, 0.195, 0.80) when the door is closed. The gripper takes it
+    from above, the hand passing over the door's top edge; the 6.5 cm gap behind the bar
+    takes one open finger (a grasp, closing across the bar) or the closed fingers (a
+    hook). Along its arc up to 110 deg the handle stays 0.42 to 0.75 m (horizontally)
+    from the arm's axis at every base yaw offset in [-0.8, 0.4] rad. ``WORKSPACE_CENTRE``,
+    which the camera's optical axis passes through, is near the middle of the chord from
+    the closed handle to its 90 deg position (0.422, -0.155, 0.80).
+  The carcass and the door (at every angle in its range) stay clear of the base's
+  footprint at every base yaw offset in [-0.8, 0.4] rad with the view noise (see
+  ``tests/test_task_door.py``); the door's lowest edge (z = 0.42) is above the chassis.
+
+Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
+on the view arc (multiview yaw offset ~ U(-3pi/16, pi/16)):
+  * the initial gripper pose: grip site uniform in a 12 x 5 x 5 cm box (x, y, z in the
+    BASE frame) centred at ``START_BOX_CENTRE_B`` = (0.46, -0.05, 1.00), hand pointing down
+    with the fingers closing along B's y axis (``START_EEF_R_B``), gripper half open;
+  * the door always starts closed (angle 0).
+
+Success (instantaneous): door angle > 90 deg (``success_angle``); it must hold for
+``success_hold_time`` = 0.5 s (5 control steps after the first) before MVEnv reports
+``info["success"]`` and ends the episode.
+
+Reward (shaped, robosuite style, divided by 2.5 and multiplied by ``reward_scale``):
+completion 2.5 while the door is open > 90 deg; otherwise reaching ``1 - tanh(10 d)`` (d:
+grip site to the bar's centre) + 0.25 while the gripper touches the handle + 0.25 more
+while both finger pads do (a grasp) + opening ``1.0 * clip(angle / 90 deg, 0, 1)``. Sparse
+(``reward_shaping=False``): 1 on completion, times ``reward_scale``.
+
+Actions: 7 dims, OSC_POSE deltas in the base frame (dx, dy, dz, droll, dpitch, dyaw) +
+gripper (-1 open, 1 close), MVEnv's default controller. Horizon: 120 steps at 10 Hz.
+
+Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
+robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``handle_pos`` and
+``handle_quat`` (xyzw) of the handle bar's centre and ``door_angle`` (radians, 0 closed),
+in the world frame.
+
+``DoorExpert`` is a privileged scripted policy (handle pose and door angle from the
+observations, OSC delta actions): above the bar, down, close the gripper on it, then pull
+it round the hinge's arc, turning the hand with the door, to 110 deg (about 65 steps).
+``DoorExpert(env, mode="hook")`` hooks the bar with the closed fingers instead (the
+paper's DoorReal). Both open the door at every base yaw offset in [-0.8, 0.4] rad.
+"""
+from __future__ import annotations
+
+import numpy as np
+from robosuite.utils.observables import sensor
+
+from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
+from mv_bench.tasks import cabinet
+from mv_bench.tasks.base import MVEnv
+
+# --- Scene (world frame, metres) -----------------------------------------------------------
+CARCASS = cabinet.Carcass(front_x=0.70, centre_y=0.10, bottom_z=0.42, top_z=0.81, width=0.34, depth=0.36)
+DOOR = cabinet.DoorSpec(carcass=CARCASS, angle_max=np.deg2rad(125.0), damping=1.0, frictionloss=0.3)
+HANDLE_CLOSED = DOOR.handle_pos(0.0)
+WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.80])
+
+#: the arm's start: centre and half sizes of the box the grip site is drawn from (base
+#: frame B), and its orientation in B (hand pointing down, fingers closing along B's y)
+START_BOX_CENTRE_B = np.array([0.46, -0.05, 1.00])
+START_BOX_HALF_B = np.array([0.06, 0.025, 0.025])
+START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+class MVDoor(MVEnv):
+    """Open a cabinet door past 90 degrees by its handle, seen from the base camera. See
+    the module docstring."""
+
+    workspace_centre = WORKSPACE_CENTRE
+    nominal_base_yaw = 0.0
+    multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
+    default_horizon = 120
+    success_hold_time = 0.5
+
+    #: door angle beyond which the task is solved (radians)
+    success_angle = np.deg2rad(90.0)
+    door = DOOR
+
+    # --- scene -----------------------------------------------------------------------------
+    def _load_scene(self, arena):
+        cabinet.add_carcass(arena.worldbody, "cabinet", CARCASS)
+        cabinet.add_door(arena.worldbody, "door", DOOR)
+        cabinet.exclude_contacts_with_world(arena, "door")
+        cabinet.exclude_contacts_with_world(arena, "door_handle")
+        return []
+
+    def _setup_references(self):
+        super()._setup_references()
+        m = self.sim.model
+        self.door_body_id = m.body_name2id("door")
+        self.handle_body_id = m.body_name2id("door_handle")
+        self.hinge_qpos_addr = m.get_joint_qpos_addr("door_hinge")
+        self.hinge_qvel_addr = m.get_joint_qvel_addr("door_hinge")
+        self.handle_geoms = [m.geom_id2name(g) for g in range(m.ngeom)
+                             if m.geom_bodyid[g] == self.handle_body_id and m.geom_contype[g] != 0]
+
+    # --- initial-state randomisation ---------------------------------------------------------
+    def _prepare_robot_start(self):
+        if getattr(self, "_start_q_centre", None) is None:
+            self._start_q_centre = self.arm_qpos_for_eef(START_BOX_CENTRE_B, START_EEF_R_B, iters=300)
+        pos = START_BOX_CENTRE_B + self.rng.uniform(-START_BOX_HALF_B, START_BOX_HALF_B)
+        self.robots[0].init_qpos = self.arm_qpos_for_eef(pos, START_EEF_R_B, q_start=self._start_q_centre, iters=200)
+
+    def _randomize_episode(self):
+        self.set_door_angle(0.0)
+
+    # --- state access ---------------------------------------------------------------------------
+    def door_angle(self) -> float:
+        """The hinge angle (radians): 0 closed, growing as the door opens."""
+        return float(self.sim.data.qpos[self.hinge_qpos_addr])
+
+    def set_door_angle(self, angle: float) -> None:
+        """Put the door at ``angle`` (radians), at rest; calls ``sim.forward()``."""
+        self.sim.data.qpos[self.hinge_qpos_addr] = angle
+        self.sim.data.qvel[self.hinge_qvel_addr] = 0.0
+        self.sim.forward()
+
+    def handle_pos(self) -> np.ndarray:
+        """World position of the handle bar's centre."""
+        return np.array(self.sim.data.body_xpos[self.handle_body_id])
+
+    # --- success and reward -------------------------------------------------------------------
+    def _check_success(self) -> bool:
+        return self.door_angle() > self.success_angle
+
+    def reward(self, action=None) -> float:
+        if self._check_success():
+            reward = 2.5
+        elif self.reward_shaping:
+            gripper = self.robots[0].gripper
+            eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
+            reward = 1.0 - np.tanh(10.0 * np.linalg.norm(eef - self.handle_pos()))
+            if self.check_contact(gripper, self.handle_geoms):
+                reward += 0.25
+                if self._check_grasp(gripper=gripper, object_geoms=self.handle_geoms):
+                    reward += 0.25
+            reward += float(np.clip(self.door_angle() / self.success_angle, 0.0, 1.0))
+        else:
+            reward = 0.0
+        return reward * self.reward_scale / 2.5
+
+    # --- observations ---------------------------------------------------------------------------
+    def _object_sensors(self):
+        sensors = self._body_pose_sensors("handle", "handle_body_id")
+
+        @sensor(modality="object")
+        def door_angle(obs_cache):
+            return np.array([self.door_angle()])
+
+        return sensors + [door_angle]
+
+
+class DoorExpert(cabinet.HandleExpert):
+    """Privileged scripted policy for MVDoor (see the module docstring): ``act(obs)``
+    returns the next 7-dim action from the privileged observations."""
+
+    #: how far ahead along the arc to aim while pulling, and the angle to pull to (radians)
+    lead = np.deg2rad(12.0)
+    target_angle = np.deg2rad(110.0)
+
+    def joint_value(self, obs) -> float:
+        return float(np.ravel(obs["door_angle"])[0])
+
+    def front_yaw(self, q: float) -> float:
+        return q
+
+    def pull_target(self, q: float):
+        a = min(q + self.lead, self.target_angle)
+        return DOOR.handle_pos(a), a
+
+
+__all__ = ["MVDoor", "DoorExpert", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE", "START_BOX_CENTRE_B",
+           "START_BOX_HALF_B", "START_EEF_R_B"]

@@ -1,0 +1,239 @@
+"""MVDoor: the env builds in both views with the same spaces; the cabinet and the door
+(at every angle) stay clear of the base at the extreme yaws; the > 90 deg threshold and
+its 0.5 s hold; the privileged scripted expert opens the door; reset randomisation and
+seeded determinism; the door does not swing freely."""
+import numpy as np
+import pytest
+import robosuite
+
+from robosuite.utils.transform_utils import quat2mat
+
+from mv_bench.robots.placement import BasePose
+from mv_bench.tasks import cabinet
+from mv_bench.tasks.door import DOOR, START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, DoorExpert, MVDoor
+
+EXTREME_YAWS = (-0.8, 0.4)
+
+
+def make(view="fixed", **kw):
+    return robosuite.make("MVDoor", robots="MVPanda", view=view, **kw)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make(seed=11)
+    e.reset()
+    yield e
+    e.close()
+
+
+def run_expert(env, mode="grasp"):
+    obs = env.reset()
+    expert = DoorExpert(env, mode=mode)
+    info, angles = {"success": False}, []
+    for _ in range(env.horizon):
+        obs, _, done, info = env.step(expert.act(obs))
+        angles.append(float(np.ravel(obs["door_angle"])[0]))
+        if done:
+            break
+    return info, np.array(angles), expert
+
+
+# --- building and spaces ----------------------------------------------------------------------
+def test_builds_in_both_views_with_identical_spaces():
+    specs = {}
+    for view in ("fixed", "multiview"):
+        e = make(view=view, seed=0)
+        assert isinstance(e, MVDoor)
+        obs = e.reset()
+        low, high = e.action_spec
+        specs[view] = (e.action_dim, low.tolist(), high.tolist(),
+                       {k: (np.shape(v), np.asarray(v).dtype) for k, v in obs.items()})
+        assert e.action_dim == 7 and e.horizon == 120
+        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
+        assert obs["basecam_depth"].shape == (48, 64, 1)
+        for key in ("handle_pos", "handle_quat", "door_angle", "base_pose"):
+            assert key in obs
+        e.close()
+    assert specs["fixed"] == specs["multiview"]
+
+
+# --- scene geometry -----------------------------------------------------------------------------
+def test_separation_of_simple_boxes():
+    """The clearance check's box separation, on cases worked by hand."""
+    def rz(a):
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+    unit = np.ones(3)
+    a = cabinet.upright_boxes([(np.zeros(3), np.eye(3), unit)])
+    cases = [
+        ((3.0, 0.0, 0.0), np.eye(3), 1.0),  # faces 1 m apart along x
+        ((0.0, 0.0, 2.5), np.eye(3), 0.5),  # stacked, 0.5 m apart along z
+        ((1.5, 0.0, 0.0), np.eye(3), -0.5),  # overlapping by 0.5 m
+        ((1.0 + np.sqrt(2) + 0.1, 0.0, 0.0), rz(np.pi / 4), 0.1),  # a diamond's corner 0.1 m from a face
+        ((2.0, 2.0, 0.0), rz(np.pi / 4), 2 * np.sqrt(2) - 1 - np.sqrt(2)),  # diagonal: along the diamond's axis
+    ]
+    for centre, R, want in cases:
+        b = cabinet.upright_boxes([(np.array(centre), R, unit)])
+        assert cabinet.separation(a, b)[0, 0] == pytest.approx(want, abs=1e-9), centre
+    with pytest.raises(ValueError):
+        cabinet.upright_boxes([(np.zeros(3), np.array([[1, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]]), unit)])
+
+
+def test_cabinet_and_door_clear_of_base_footprint_at_extreme_yaws(env):
+    """Every cabinet/door geom (visual and collision) is disjoint from the base's boxes for
+    base yaw offsets over [-0.8, 0.4] (the extremes included) with the view noise, at every
+    door angle in the hinge's range."""
+    yaws = np.linspace(EXTREME_YAWS[0], EXTREME_YAWS[1], 25)
+    angles = np.linspace(0.0, DOOR.angle_max, 11)
+    gap = cabinet.min_clearance_to_base(env, ("cabinet", "door"), env.set_door_angle, angles, yaws)
+    env.set_door_angle(0.0)
+    assert gap > 0.05, gap
+    # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
+    bp = env.base_pose_for_yaw(0.0)
+    local = cabinet.base_footprint_local(env.sim, env.robots[0].base_body_id)
+    feet = cabinet.upright_boxes(cabinet.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
+    fixture = cabinet.upright_boxes(cabinet.sim_box_geoms(env.sim, ("cabinet", "door")))
+    assert cabinet.separation(fixture, feet).min() < 0
+
+
+def test_door_range_beyond_90_deg_and_open_door_clear_of_robot():
+    """The hinge opens to 125 deg; at that angle, at the extreme yaws, the door touches
+    neither the arm (at its start pose) nor anything else."""
+    assert DOOR.angle_max >= np.deg2rad(120)
+    for yaw in EXTREME_YAWS:
+        e = make(base_yaw_range=(yaw, yaw), seed=1)
+        e.reset()
+        e.set_door_angle(DOOR.angle_max)
+        m, d = e.sim.model, e.sim.data
+        door_bodies = {e.door_body_id, e.handle_body_id}
+        touching = [(m.geom_id2name(c.geom1), m.geom_id2name(c.geom2)) for c in d.contact[:d.ncon]
+                    if m.geom_bodyid[c.geom1] in door_bodies or m.geom_bodyid[c.geom2] in door_bodies]
+        assert touching == []
+        # and the hinge stops there: pushing past the limit leaves it at <= the limit
+        e.sim.data.qvel[e.hinge_qvel_addr] = 2.0
+        for _ in range(5):
+            e.step(np.zeros(7))
+        assert e.door_angle() <= DOOR.angle_max + 0.02
+        e.close()
+
+
+def test_handle_pose_sensor_matches_door_geometry(env):
+    env.reset()
+    for deg in (0.0, 45.0, 100.0):
+        env.set_door_angle(np.deg2rad(deg))
+        obs = env._get_observations(force_update=True)
+        np.testing.assert_allclose(obs["handle_pos"], DOOR.handle_pos(np.deg2rad(deg)), atol=1e-9)
+        assert float(np.ravel(obs["door_angle"])[0]) == pytest.approx(np.deg2rad(deg))
+    # the handle is in the camera's view and closed: its projection lies well inside the image
+    env.set_door_angle(0.0)
+    T_WC = env.robots[0].camera_pose_world()
+    p = np.linalg.inv(T_WC) @ np.append(env.handle_pos(), 1.0)
+    u, v, w = env.camera_K @ p[:3]
+    assert 4 < u / w < 60 and 4 < v / w < 44
+
+
+# --- success ------------------------------------------------------------------------------------
+def test_success_threshold_at_90_deg_and_hold(env):
+    env.reset()
+    env.set_door_angle(np.deg2rad(89.0))
+    assert not env._check_success()
+    # held at 89 deg (zero actions) for 2 s: never a success, the episode goes on
+    for _ in range(20):
+        _, _, done, info = env.step(np.zeros(7))
+        assert not info["success"] and not done
+    assert env.door_angle() == pytest.approx(np.deg2rad(89.0), abs=1e-3)
+    env.set_door_angle(np.deg2rad(91.0))
+    assert env._check_success()
+    # success must hold 0.5 s: reported at the 6th step (5 steps after the first success)
+    results = []
+    for _ in range(6):
+        _, reward, done, info = env.step(np.zeros(7))
+        results.append((info["success"], done))
+        assert reward == pytest.approx(env.reward_scale)
+    assert results[:5] == [(False, False)] * 5
+    assert results[5] == (True, True)
+
+
+def test_reward_shaping_terms(env):
+    env.reset()
+    r0 = env.reward()
+    assert 0.0 < r0 < 1.0 / 2.5  # reaching only: the gripper starts away from the handle
+    env.set_door_angle(np.deg2rad(45.0))
+    assert env.reward() == pytest.approx(r0 + 0.5 / 2.5, abs=0.05)  # + half the opening term (and reach changes)
+    sparse = make(seed=0, reward_shaping=False)
+    sparse.reset()
+    assert sparse.reward() == 0.0
+    sparse.set_door_angle(np.deg2rad(95.0))
+    assert sparse.reward() == 1.0
+    sparse.close()
+
+
+@pytest.mark.parametrize("view,seed", [("fixed", 0), ("fixed", 1), ("multiview", 2), ("multiview", 3)])
+def test_scripted_expert_opens_door(view, seed):
+    e = make(view=view, seed=seed)
+    info, angles, expert = run_expert(e)
+    assert info["success"], (expert.phase, np.rad2deg(angles[-1]))
+    assert angles[-1] > np.deg2rad(90.0) and len(angles) < e.horizon
+    e.close()
+
+
+@pytest.mark.parametrize("yaw", EXTREME_YAWS)
+def test_scripted_expert_opens_door_at_extreme_yaws(yaw):
+    """Out-of-distribution base yaws: the handle's whole arc stays reachable."""
+    e = make(view="multiview", base_yaw_range=(yaw, yaw), seed=5)
+    info, angles, _ = run_expert(e)
+    assert info["success"], np.rad2deg(angles[-1])
+    e.close()
+
+
+def test_door_can_be_hooked_open():
+    """The handle also works as a hook: closed fingers in the gap behind the bar."""
+    e = make(view="multiview", seed=4)
+    info, angles, _ = run_expert(e, mode="hook")
+    assert info["success"], np.rad2deg(angles[-1])
+    e.close()
+
+
+# --- randomisation and determinism -----------------------------------------------------------------
+def test_initial_gripper_pose_in_box_and_door_closed():
+    e = make(view="multiview", seed=21)
+    positions = []
+    for _ in range(6):
+        obs = e.reset()
+        p = obs["robot0_base_to_eef_pos"]
+        assert np.all(np.abs(p - START_BOX_CENTRE_B) <= START_BOX_HALF_B + 2e-3), p
+        assert np.abs(quat2mat(obs["robot0_base_to_eef_quat"]) - START_EEF_R_B).max() < 0.02
+        assert float(np.ravel(obs["door_angle"])[0]) == 0.0
+        positions.append(p)
+    spread = np.ptp(np.array(positions), axis=0)
+    assert np.all(spread > 0.2 * START_BOX_HALF_B)  # the start really varies
+    e.close()
+
+
+def test_seeded_determinism():
+    a, b, c = make(view="multiview", seed=5), make(view="multiview", seed=5), make(view="multiview", seed=6)
+    for _ in range(2):
+        oa, ob, oc = a.reset(), b.reset(), c.reset()
+        for key in ("base_pose", "handle_pos", "door_angle", "robot0_base_to_eef_pos", "basecam_image",
+                    "basecam_depth"):
+            np.testing.assert_array_equal(oa[key], ob[key])
+        assert not np.array_equal(oa["base_pose"], oc["base_pose"])
+        assert not np.array_equal(oa["robot0_base_to_eef_pos"], oc["robot0_base_to_eef_pos"])
+    for e in (a, b, c):
+        e.close()
+
+
+def test_door_does_not_swing_freely(env):
+    """A door flicked open at 2 rad/s stops within a few tenths of a second and stays put."""
+    env.reset()
+    env.set_door_angle(np.deg2rad(40.0))
+    env.sim.data.qvel[env.hinge_qvel_addr] = 2.0
+    for _ in range(5):
+        env.step(np.zeros(7))
+    stopped = env.door_angle()
+    assert abs(env.sim.data.qvel[env.hinge_qvel_addr]) < 1e-3
+    assert stopped - np.deg2rad(40.0) < np.deg2rad(45.0)
+    for _ in range(10):
+        env.step(np.zeros(7))
+    assert env.door_angle() == pytest.approx(stopped, abs=1e-4)

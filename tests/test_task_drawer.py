@@ -1,0 +1,213 @@
+"""MVDrawer: the env builds in both views with the same spaces; the cabinet and the drawer
+(at every opening) stay clear of the base at the extreme yaws; the "within 2 cm of full
+extension" threshold and its 0.5 s hold; the privileged scripted expert pulls the drawer
+open (grasping or hooking); reset randomisation and seeded determinism; the drawer does
+not slide freely."""
+import numpy as np
+import pytest
+import robosuite
+from robosuite.utils.transform_utils import quat2mat
+
+from mv_bench.robots.placement import BasePose
+from mv_bench.tasks import cabinet
+from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
+from mv_bench.tasks.drawer import DRAWER, DrawerExpert, MVDrawer
+
+EXTREME_YAWS = (-0.8, 0.4)
+
+
+def make(view="fixed", **kw):
+    return robosuite.make("MVDrawer", robots="MVPanda", view=view, **kw)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make(seed=11)
+    e.reset()
+    yield e
+    e.close()
+
+
+def run_expert(env, mode="grasp"):
+    obs = env.reset()
+    expert = DrawerExpert(env, mode=mode)
+    info, openings = {"success": False}, []
+    for _ in range(env.horizon):
+        obs, _, done, info = env.step(expert.act(obs))
+        openings.append(float(np.ravel(obs["drawer_opening"])[0]))
+        if done:
+            break
+    return info, np.array(openings), expert
+
+
+# --- building and spaces ----------------------------------------------------------------------
+def test_builds_in_both_views_with_identical_spaces():
+    specs = {}
+    for view in ("fixed", "multiview"):
+        e = make(view=view, seed=0)
+        assert isinstance(e, MVDrawer)
+        obs = e.reset()
+        low, high = e.action_spec
+        specs[view] = (e.action_dim, low.tolist(), high.tolist(),
+                       {k: (np.shape(v), np.asarray(v).dtype) for k, v in obs.items()})
+        assert e.action_dim == 7 and e.horizon == 120
+        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
+        assert obs["basecam_depth"].shape == (48, 64, 1)
+        for key in ("handle_pos", "handle_quat", "drawer_opening", "base_pose"):
+            assert key in obs
+        e.close()
+    assert specs["fixed"] == specs["multiview"]
+
+
+# --- scene geometry -----------------------------------------------------------------------------
+def test_cabinet_and_drawer_clear_of_base_footprint_at_extreme_yaws(env):
+    """Every cabinet/drawer geom (visual and collision) is disjoint from the base's boxes
+    for base yaw offsets over [-0.8, 0.4] (the extremes included) with the view noise, at
+    every opening of the drawer."""
+    yaws = np.linspace(EXTREME_YAWS[0], EXTREME_YAWS[1], 25)
+    openings = np.linspace(0.0, DRAWER.travel, 6)
+    gap = cabinet.min_clearance_to_base(env, ("cabinet", "drawer"), env.set_drawer_opening, openings, yaws)
+    env.set_drawer_opening(0.0)
+    assert gap > 0.05, gap
+    # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
+    bp = env.base_pose_for_yaw(0.0)
+    local = cabinet.base_footprint_local(env.sim, env.robots[0].base_body_id)
+    feet = cabinet.upright_boxes(cabinet.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
+    fixture = cabinet.upright_boxes(cabinet.sim_box_geoms(env.sim, ("cabinet", "drawer")))
+    assert cabinet.separation(fixture, feet).min() < 0
+
+
+def test_drawer_travel_and_no_contact_with_carcass_or_robot():
+    """The slide stops at 25 cm; fully open, at the extreme yaws, the drawer touches
+    neither the carcass nor the arm at its start pose."""
+    for yaw in EXTREME_YAWS:
+        e = make(base_yaw_range=(yaw, yaw), seed=1)
+        e.reset()
+        e.set_drawer_opening(DRAWER.travel)
+        m, d = e.sim.model, e.sim.data
+        bodies = {e.drawer_body_id, e.handle_body_id}
+        touching = [(m.geom_id2name(c.geom1), m.geom_id2name(c.geom2)) for c in d.contact[:d.ncon]
+                    if m.geom_bodyid[c.geom1] in bodies or m.geom_bodyid[c.geom2] in bodies]
+        assert touching == []
+        e.sim.data.qvel[e.slide_qvel_addr] = 1.0  # flung outwards: the end stop holds it
+        for _ in range(5):
+            e.step(np.zeros(7))
+        assert e.drawer_opening() <= DRAWER.travel + 0.005
+        e.close()
+
+
+def test_handle_pose_sensor_matches_drawer_geometry(env):
+    env.reset()
+    for opening in (0.0, 0.1, DRAWER.travel):
+        env.set_drawer_opening(opening)
+        obs = env._get_observations(force_update=True)
+        np.testing.assert_allclose(obs["handle_pos"], DRAWER.handle_pos(opening), atol=1e-9)
+        assert float(np.ravel(obs["drawer_opening"])[0]) == pytest.approx(opening)
+    env.set_drawer_opening(0.0)
+    T_WC = env.robots[0].camera_pose_world()
+    p = np.linalg.inv(T_WC) @ np.append(env.handle_pos(), 1.0)
+    u, v, w = env.camera_K @ p[:3]
+    assert 4 < u / w < 60 and 4 < v / w < 44
+
+
+# --- success ------------------------------------------------------------------------------------
+def test_success_threshold_within_2cm_of_full_extension_and_hold(env):
+    assert env.success_opening == pytest.approx(DRAWER.travel - 0.02) and DRAWER.travel == pytest.approx(0.25)
+    env.reset()
+    env.set_drawer_opening(0.229)
+    assert not env._check_success()
+    for _ in range(20):
+        _, _, done, info = env.step(np.zeros(7))
+        assert not info["success"] and not done
+    assert env.drawer_opening() == pytest.approx(0.229, abs=1e-4)
+    env.set_drawer_opening(0.231)
+    assert env._check_success()
+    results = []
+    for _ in range(6):
+        _, reward, done, info = env.step(np.zeros(7))
+        results.append((info["success"], done))
+        assert reward == pytest.approx(env.reward_scale)
+    assert results[:5] == [(False, False)] * 5
+    assert results[5] == (True, True)
+
+
+def test_reward_shaping_terms(env):
+    env.reset()
+    r0 = env.reward()
+    assert 0.0 < r0 < 1.0 / 2.5
+    env.set_drawer_opening(0.115)  # half the success opening
+    assert env.reward() == pytest.approx(r0 + 0.5 / 2.5, abs=0.05)
+    sparse = make(seed=0, reward_shaping=False)
+    sparse.reset()
+    assert sparse.reward() == 0.0
+    sparse.set_drawer_opening(0.24)
+    assert sparse.reward() == 1.0
+    sparse.close()
+
+
+@pytest.mark.parametrize("view,seed", [("fixed", 0), ("fixed", 1), ("multiview", 2), ("multiview", 3)])
+def test_scripted_expert_opens_drawer(view, seed):
+    e = make(view=view, seed=seed)
+    info, openings, expert = run_expert(e)
+    assert info["success"], (expert.phase, openings[-1])
+    assert openings[-1] >= DRAWER.travel - 0.02 and len(openings) < e.horizon
+    e.close()
+
+
+@pytest.mark.parametrize("yaw", EXTREME_YAWS)
+def test_scripted_expert_opens_drawer_at_extreme_yaws(yaw):
+    e = make(view="multiview", base_yaw_range=(yaw, yaw), seed=5)
+    info, openings, _ = run_expert(e)
+    assert info["success"], openings[-1]
+    e.close()
+
+
+def test_drawer_can_be_hooked_open():
+    """The paper's DrawerReal hooks the handle: closed fingers in the gap behind the bar."""
+    e = make(view="multiview", seed=4)
+    info, openings, _ = run_expert(e, mode="hook")
+    assert info["success"], openings[-1]
+    e.close()
+
+
+# --- randomisation and determinism -----------------------------------------------------------------
+def test_initial_gripper_pose_in_box_and_drawer_closed():
+    e = make(view="multiview", seed=21)
+    positions = []
+    for _ in range(6):
+        obs = e.reset()
+        p = obs["robot0_base_to_eef_pos"]
+        assert np.all(np.abs(p - START_BOX_CENTRE_B) <= START_BOX_HALF_B + 2e-3), p
+        assert np.abs(quat2mat(obs["robot0_base_to_eef_quat"]) - START_EEF_R_B).max() < 0.02
+        assert float(np.ravel(obs["drawer_opening"])[0]) == 0.0
+        positions.append(p)
+    assert np.all(np.ptp(np.array(positions), axis=0) > 0.2 * START_BOX_HALF_B)
+    e.close()
+
+
+def test_seeded_determinism():
+    a, b, c = make(view="multiview", seed=5), make(view="multiview", seed=5), make(view="multiview", seed=6)
+    for _ in range(2):
+        oa, ob, oc = a.reset(), b.reset(), c.reset()
+        for key in ("base_pose", "handle_pos", "drawer_opening", "robot0_base_to_eef_pos", "basecam_image",
+                    "basecam_depth"):
+            np.testing.assert_array_equal(oa[key], ob[key])
+        assert not np.array_equal(oa["base_pose"], oc["base_pose"])
+        assert not np.array_equal(oa["robot0_base_to_eef_pos"], oc["robot0_base_to_eef_pos"])
+    for e in (a, b, c):
+        e.close()
+
+
+def test_drawer_does_not_slide_freely(env):
+    """A drawer flicked out at 0.5 m/s stops within a few centimetres and stays put."""
+    env.reset()
+    env.set_drawer_opening(0.05)
+    env.sim.data.qvel[env.slide_qvel_addr] = 0.5
+    for _ in range(5):
+        env.step(np.zeros(7))
+    stopped = env.drawer_opening()
+    assert abs(env.sim.data.qvel[env.slide_qvel_addr]) < 1e-3
+    assert 0.05 < stopped < 0.05 + 0.06
+    for _ in range(10):
+        env.step(np.zeros(7))
+    assert env.drawer_opening() == pytest.approx(stopped, abs=1e-4)
