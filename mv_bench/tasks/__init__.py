@@ -7,6 +7,7 @@ from mv_bench.tasks.base import VIEWS, MVEnv
 from mv_bench.tasks.door import MVDoor
 from mv_bench.tasks.drawer import MVDrawer
 from mv_bench.tasks.lift import MVLift
+from mv_bench.tasks.pick_and_insert import MVPickAndInsert
 from mv_bench.tasks.stack import MVStack
 
 #: short task name (CLI, configs) -> robosuite env name
@@ -15,6 +16,7 @@ TASKS = {
     "stack": MVStack.__name__,
     "door": MVDoor.__name__,
     "drawer": MVDrawer.__name__,
+    "pick_and_insert": MVPickAndInsert.__name__,
 }
 
 
