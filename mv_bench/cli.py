@@ -5,6 +5,7 @@
     mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
     mv-bench collect --task door --view multiview --episodes 200 --out data/door_multiview.hdf5 --workers 2 --seed 0
     mv-bench validate DATASET
+    mv-bench teleop --task door --view multiview --out data/door_teleop.hdf5 [--device keyboard]
 
 Bad input (an unknown task, a bad value) gets a one-line error and exit code 2.
 """
@@ -31,14 +32,15 @@ def _tasks(names):
 
 def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
     """Save basecam images of each task at each base yaw offset (noise off), at the
-    policy's 64x48 and upscaled for people, plus one montage per task. Returns the paths."""
+    policy's 64x48 and larger for people, one montage per task (a row of yaws) and one of
+    all tasks (``montage.png``). Returns the paths."""
     import imageio
     import numpy as np
 
     from mv_bench.tasks import make_env
 
     os.makedirs(out_dir, exist_ok=True)
-    written = []
+    written, rows = [], []
     for task in tasks:
         row = []
         for yaw in yaws:
@@ -54,6 +56,10 @@ def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
         montage = os.path.join(out_dir, f"{task}_views.png")
         imageio.imwrite(montage, np.concatenate(row, axis=1))
         written.append(montage)
+        rows.append(np.concatenate(row, axis=1))
+    montage = os.path.join(out_dir, "montage.png")
+    imageio.imwrite(montage, np.concatenate(rows, axis=0))
+    written.append(montage)
     return written
 
 
@@ -103,6 +109,23 @@ def _collect(args) -> int:
     return 0
 
 
+def _teleop(args) -> int:
+    """Interactive: needs a display (the robosuite viewer) and the device."""
+    from robosuite.devices import Keyboard, SpaceMouse
+
+    from mv_bench.data.teleop import record_teleop
+    from mv_bench.tasks import make_env
+
+    env = make_env(args.task, view=args.view, has_renderer=True, renderer="mjviewer", seed=args.seed)
+    device = Keyboard(env=env) if args.device == "keyboard" else SpaceMouse(env=env)
+    print("teleop: move with the device, toggle the gripper, reset to discard an episode; "
+          "successful episodes are kept")
+    counts = record_teleop(env, device, args.out, args.episodes, seed=args.seed, on_step=lambda e: e.render())
+    env.close()
+    print(f"{args.out}: kept {counts['kept']}, discarded {counts['discarded']}")
+    return 0
+
+
 class BadArgument(ValueError):
     """A bad command-line value (one-line error, exit 2)."""
 
@@ -127,6 +150,13 @@ def main(argv=None) -> int:
     p.add_argument("--dart-sigma", type=float, default=0.0, help="DART noise on executed actions (0: off)")
     p.add_argument("--demo-counts", type=int, nargs="*", default=None, help="filter-key demo counts (default 25..200)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    p = sub.add_parser("teleop", help="record demonstrations from a person (appends to --out)")
+    p.add_argument("--task", required=True)
+    p.add_argument("--view", choices=["fixed", "multiview"], required=True)
+    p.add_argument("--out", required=True, help=".hdf5 path; created, or appended to")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--device", choices=["keyboard", "spacemouse"], default="keyboard")
+    p.add_argument("--seed", type=int, default=0)
     p = sub.add_parser("validate", help="check a dataset against the mv_bench format")
     p.add_argument("dataset")
     p.add_argument("--replay", type=int, default=2, help="demos to replay (default 2)")
@@ -147,6 +177,8 @@ def main(argv=None) -> int:
                 print(path)
         elif args.command == "collect":
             return _collect(args)
+        elif args.command == "teleop":
+            return _teleop(args)
         elif args.command == "validate":
             from mv_bench.data.validate import validate
 
