@@ -8,7 +8,8 @@
     <material name="wall_mat" rgba="0.78 0.80 0.82 1" specular="0" shininess="0"/>
   </asset>
   <worldbody>
-    <geom name="floor" type="plane" pos="0 0 0" size="4 4 0.125" material="floor_mat" condim="3" group="1"/>
+    <!-- a finite plane with a coarse render grid (the third size): a fine grid or an infinite plane costs the rasteriser -->
+    <geom name="floor" type="plane" pos="0 0 0" size="4 4 0.5" material="floor_mat" condim="3" group="1"/>
     <geom name="wall_front_visual" type="box" pos="2.4 0 1.5" size="0.01 4 1.5" material="wall_mat" contype="0" conaffinity="0" group="1"/>
     <geom name="wall_left_visual" type="box" pos="0 2.4 1.5" size="4 0.01 1.5" material="wall_mat" contype="0" conaffinity="0" group="1"/>
     <geom name="wall_right_visual" type="box" pos="0 -2.4 1.5" size="4 0.01 1.5" material="wall_mat" contype="0" conaffinity="0" group="1"/>
