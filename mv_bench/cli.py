@@ -111,7 +111,8 @@ def _collect(args) -> int:
 
 def _teleop(args) -> int:
     """Interactive: needs a display (the robosuite viewer) and the device."""
-    from robosuite.devices import Keyboard, SpaceMouse
+    from robosuite.devices.keyboard import Keyboard
+    from robosuite.devices.spacemouse import SpaceMouse
 
     from mv_bench.data.teleop import record_teleop
     from mv_bench.tasks import make_env

@@ -100,15 +100,25 @@ class DatasetWriter:
         out: the dataset path (``.hdf5``).
         meta: ``env_meta(env)``.
         resume: continue an interrupted collection in ``out.parts/`` (its meta must
-            match); otherwise an existing ``.parts`` folder or ``out`` is an error.
+            match); otherwise an existing ``.parts`` folder is an error.
+        append: ``out`` may exist (with the same env_args): ``finalize`` keeps its demos
+            and adds the new ones after them (teleoperation sessions). Otherwise an
+            existing ``out`` is an error.
     """
 
-    def __init__(self, out: str, meta: dict, resume: bool = False):
+    def __init__(self, out: str, meta: dict, resume: bool = False, append: bool = False):
         self.out = out
         self.parts = out + ".parts"
         self.meta = meta
-        if os.path.exists(out):
+        self.append = append and os.path.exists(out)
+        if os.path.exists(out) and not append:
             raise DatasetError(f"{out} exists; choose another path or remove it")
+        if self.append:
+            with h5py.File(out, "r") as f:
+                existing = json.loads(f["data"].attrs["env_args"])
+            if existing != _jsonable({k: v for k, v in meta.items() if k != "camera"}):
+                raise DatasetError(f"{out} holds demos of other env settings ({existing.get('env_name')}, "
+                                   f"{existing.get('env_kwargs', {}).get('view')}); cannot append")
         meta_path = os.path.join(self.parts, "meta.json")
         if os.path.isdir(self.parts):
             if not resume:
@@ -121,6 +131,19 @@ class DatasetWriter:
         else:
             os.makedirs(self.parts)
             _atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+
+    @property
+    def existing_demos(self) -> int:
+        """Demos already in ``out`` that ``finalize`` keeps (append mode), else 0."""
+        if not self.append:
+            return 0
+        with h5py.File(self.out, "r") as f:
+            return len([k for k in f["data"].keys() if k.startswith("demo_")])
+
+    def remove_if_empty(self) -> None:
+        """Drop the parts folder when it holds no demo (nothing to resume)."""
+        if not self.done_attempts():
+            shutil.rmtree(self.parts, ignore_errors=True)
 
     def done_attempts(self) -> list:
         """The attempt indices of the demos written so far, in order."""
@@ -142,17 +165,20 @@ class DatasetWriter:
         if not parts:
             raise DatasetError(f"no demos in {self.parts}")
         tmp = self.out + ".tmp"
-        names = [f"demo_{i}" for i in range(len(parts))]
-        with h5py.File(tmp, "w") as f:
-            data = f.create_group("data")
-            total = 0
-            for name, part in zip(names, parts):
+        if self.append:
+            shutil.copyfile(self.out, tmp)
+        with h5py.File(tmp, "a" if self.append else "w") as f:
+            data = f.require_group("data")
+            first = len([k for k in data.keys() if k.startswith("demo_")])
+            for i, part in enumerate(parts):
                 with h5py.File(part, "r") as p:
-                    p.copy("demo", data, name=name)
-                total += int(data[name].attrs["num_samples"])
-            data.attrs["total"] = total
+                    p.copy("demo", data, name=f"demo_{first + i}")
+            names = [f"demo_{i}" for i in range(first + len(parts))]
+            data.attrs["total"] = sum(int(data[name].attrs["num_samples"]) for name in names)
             data.attrs["env_args"] = json.dumps({k: v for k, v in self.meta.items() if k != "camera"})
             data.attrs["mv_bench"] = json.dumps(dict(camera=self.meta["camera"], seed=seed, **(extra_attrs or {})))
+            if "mask" in f:
+                del f["mask"]
             mask = f.create_group("mask")
             for key, demos in filter_keys(names, list(counts) + [len(names)], seed).items():
                 mask.create_dataset(key, data=np.array(demos, dtype="S"))

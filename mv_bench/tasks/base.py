@@ -67,6 +67,9 @@ class MVEnv(ManipulationEnv):
         hard_reset: robosuite's; default False here, since every per-episode change (base
             pose, objects, arm start) is a change of qpos, and rebuilding the model and
             the render context at every reset costs more than an episode's rendering.
+        has_offscreen_renderer: True (default) renders the base camera every step; False
+            drops ``basecam_image`` and ``basecam_depth`` from the observations (state
+            replay, e.g. robomimic's playback_dataset without video).
         Other keyword arguments are robosuite's (``seed``, ``use_camera_obs`` and
         ``camera_names`` for extra views, ``has_renderer``, ...).
     """
@@ -113,8 +116,6 @@ class MVEnv(ManipulationEnv):
         robot_names = [robots] if isinstance(robots, str) else list(robots)
         if robot_names != ["MVPanda"]:
             raise ValueError(f"mv_bench tasks need robots='MVPanda' (the camera is on its base), got {robots!r}")
-        if not has_offscreen_renderer:
-            raise ValueError("mv_bench tasks render the base camera every step: has_offscreen_renderer must be True")
         self.view = view
         if base_yaw_range is not None:
             lo, hi = (float(v) for v in base_yaw_range)
@@ -146,7 +147,7 @@ class MVEnv(ManipulationEnv):
             camera_heights=camera_heights,
             camera_widths=camera_widths,
             camera_depths=camera_depths,
-            has_offscreen_renderer=True,
+            has_offscreen_renderer=has_offscreen_renderer,
             initialization_noise=initialization_noise,
             hard_reset=hard_reset,
             **kwargs,
@@ -210,8 +211,9 @@ class MVEnv(ManipulationEnv):
         super()._reset_internal()
         if not self.deterministic_reset:
             self._randomize_episode()
-        # Policy images show the scene only: no debug sites (robosuite's grip-site markers).
-        self.sim._render_context_offscreen.vopt.sitegroup[:] = 0
+        if self.has_offscreen_renderer:
+            # Policy images show the scene only: no debug sites (robosuite's grip-site markers).
+            self.sim._render_context_offscreen.vopt.sitegroup[:] = 0
         self.sim.forward()
         self.on_state_restored()
 
@@ -356,8 +358,9 @@ class MVEnv(ManipulationEnv):
         def base_pose(obs_cache):
             return robot.get_base_pose().as_array()
 
-        sensors = [basecam_image, basecam_depth, robot0_base_to_eef_pos, robot0_base_to_eef_quat,
-                   robot0_gripper_qpos_history, base_pose]
+        sensors = [robot0_base_to_eef_pos, robot0_base_to_eef_quat, robot0_gripper_qpos_history, base_pose]
+        if self.has_offscreen_renderer:
+            sensors = [basecam_image, basecam_depth] + sensors
         for s in sensors:
             observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
         if self.use_object_obs:
