@@ -8,7 +8,8 @@ camera's 64x48 RGB-D image every step). Both take uniform random actions in [-1,
 
     python benchmarks/step_throughput.py [--steps 200] [--tasks lift door ...]
 
-Prints one line per env and the ratio of each to the baseline. Target: ratio >= 10.
+Prints one line per task: its rate, the baseline's in the same rounds, and the median
+ratio. Target: ratio >= 10.
 """
 import argparse
 import os
@@ -23,18 +24,25 @@ import mv_bench  # noqa: E402,F401  (registers the robot and tasks)
 from mv_bench.tasks import TASKS, make_env  # noqa: E402
 
 
-def steps_per_second(env, steps: int, seed: int = 0) -> float:
-    """Mean control-step rate over ``steps`` random actions, after one warm-up reset.
-    Episode ends inside the window are followed by a reset, which is counted."""
-    rng = np.random.default_rng(seed)
-    low, high = env.action_spec
-    env.reset()
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, _, done, _ = env.step(rng.uniform(low, high))
-        if done:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+class Stepper:
+    """Steps an env with uniform random actions in [-1, 1], resetting at episode ends
+    (resets are counted: they are part of what a rollout costs)."""
+
+    def __init__(self, env, seed=0):
+        self.env, self.rng = env, np.random.default_rng(seed)
+        self.low, self.high = env.action_spec
+        env.reset()
+
+    def rate(self, steps: int) -> float:
+        # robosuite makes an env's GL context current only when it creates it; with two
+        # envs in one process, the stock one would otherwise render in the other's context
+        self.env.sim._render_context_offscreen.gl_ctx.make_current()
+        start = time.perf_counter()
+        for _ in range(steps):
+            _, _, done, _ = self.env.step(self.rng.uniform(self.low, self.high))
+            if done:
+                self.env.reset()
+        return steps / (time.perf_counter() - start)
 
 
 def stock_door():
@@ -48,18 +56,24 @@ def stock_door():
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=200, help="control steps per env (default 200)")
+    parser.add_argument("--rounds", type=int, default=4, help="interleaved measurement rounds (default 4)")
     parser.add_argument("--tasks", nargs="*", default=sorted(TASKS), help="mv_bench tasks to measure")
     args = parser.parse_args()
 
-    base_env = stock_door()
-    baseline = steps_per_second(base_env, max(args.steps // 4, 20))
-    base_env.close()
-    print(f"{'robosuite Door / Panda, 64x48 RGB-D (baseline)':52s} {baseline:8.1f} steps/s")
+    # The baseline and each task are measured in alternating rounds, and the ratio is the
+    # median of the per-round ratios, so that load from other processes on a shared
+    # machine affects both sides of each ratio alike.
+    baseline = Stepper(stock_door())
+    base_steps = max(args.steps // 10, 5)
     for task in args.tasks:
-        env = make_env(task, view="multiview", seed=0)
-        rate = steps_per_second(env, args.steps)
-        env.close()
-        print(f"{'mv_bench ' + task + ' multiview, basecam 64x48 RGB-D':52s} {rate:8.1f} steps/s   ratio {rate / baseline:5.1f}x")
+        ours = Stepper(make_env(task, view="multiview", seed=0))
+        pairs = [(baseline.rate(base_steps), ours.rate(args.steps // args.rounds)) for _ in range(args.rounds)]
+        ours.env.close()
+        base_rate = float(np.median([b for b, _ in pairs]))
+        rate = float(np.median([o for _, o in pairs]))
+        ratio = float(np.median([o / b for b, o in pairs]))
+        print(f"{task:16s} multiview {rate:7.1f} steps/s | robosuite Door/Panda RGB-D {base_rate:5.1f} steps/s | ratio {ratio:5.1f}x")
+    baseline.env.close()
 
 
 if __name__ == "__main__":
