@@ -10,7 +10,8 @@ from robosuite.utils.transform_utils import quat2mat
 
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import cabinet
-from mv_bench.tasks.door import DOOR, START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, DoorExpert, MVDoor
+from mv_bench.experts.door import DoorExpert
+from mv_bench.tasks.door import DOOR, START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, MVDoor
 
 EXTREME_YAWS = (-0.8, 0.4)
 
@@ -27,12 +28,14 @@ def env():
     e.close()
 
 
-def run_expert(env, mode="grasp"):
+def run_expert(env, mode="grasp", expert_seed=0):
     obs = env.reset()
-    expert = DoorExpert(env, mode=mode)
+    expert = DoorExpert(env, np.random.default_rng(expert_seed), mode=mode)
+    expert.reset(obs)
     info, angles = {"success": False}, []
     for _ in range(env.horizon):
-        obs, _, done, info = env.step(expert.act(obs))
+        action, _ = expert.act(obs)
+        obs, _, done, info = env.step(action)
         angles.append(float(np.ravel(obs["door_angle"])[0]))
         if done:
             break

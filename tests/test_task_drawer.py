@@ -11,7 +11,8 @@ from robosuite.utils.transform_utils import quat2mat
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import cabinet
 from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
-from mv_bench.tasks.drawer import DRAWER, DrawerExpert, MVDrawer
+from mv_bench.experts.drawer import DrawerExpert
+from mv_bench.tasks.drawer import DRAWER, MVDrawer
 
 EXTREME_YAWS = (-0.8, 0.4)
 
@@ -28,12 +29,14 @@ def env():
     e.close()
 
 
-def run_expert(env, mode="grasp"):
+def run_expert(env, mode="grasp", expert_seed=0):
     obs = env.reset()
-    expert = DrawerExpert(env, mode=mode)
+    expert = DrawerExpert(env, np.random.default_rng(expert_seed), mode=mode)
+    expert.reset(obs)
     info, openings = {"success": False}, []
     for _ in range(env.horizon):
-        obs, _, done, info = env.step(expert.act(obs))
+        action, _ = expert.act(obs)
+        obs, _, done, info = env.step(action)
         openings.append(float(np.ravel(obs["drawer_opening"])[0]))
         if done:
             break

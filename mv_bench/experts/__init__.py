@@ -13,6 +13,9 @@ from mv_bench.tasks import env_name
 EXPERTS = {
     "MVLift": "mv_bench.experts.lift:LiftExpert",
     "MVStack": "mv_bench.experts.stack:StackExpert",
+    "MVDoor": "mv_bench.experts.door:DoorExpert",
+    "MVDrawer": "mv_bench.experts.drawer:DrawerExpert",
+    "MVPickAndInsert": "mv_bench.experts.pick_and_insert:PickAndInsertExpert",
 }
 
 

@@ -25,10 +25,9 @@ Contacts between the moving front and the carcass are excluded (``exclude`` worl
 and the parts keep a few millimetres of clearance, so the joints' damping and friction
 alone resist the motion.
 
-Also here: ``HandleExpert``, the privileged scripted policy both tasks' experts build on
-(OSC delta actions from the privileged handle pose), and the clearance check the tests
-use (``min_clearance_to_base``: fixture boxes against the base's footprint boxes over
-the arc of base poses).
+Also here: the clearance check the tests use (``min_clearance_to_base``: fixture boxes
+against the base's footprint boxes over the arc of base poses). The scripted experts that
+open these fronts live in ``mv_bench.experts`` (``handle``, ``door``, ``drawer``).
 """
 from __future__ import annotations
 
@@ -36,7 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from robosuite.utils.mjcf_utils import new_body, new_element, new_joint
-from robosuite.utils.transform_utils import mat2quat, quat2axisangle, quat2mat
 
 CARCASS_RGBA = (0.42, 0.30, 0.22, 1.0)  # dark wood
 INTERIOR_RGBA = (0.22, 0.16, 0.12, 1.0)  # the inside, darker (visible once open)
@@ -289,108 +287,6 @@ def exclude_contacts_with_world(arena, body_name: str) -> None:
     arena.contact.append(new_element("exclude", None, body1="world", body2=body_name))
 
 
-# --- scripted control helpers (privileged experts) ------------------------------------------
-def topdown_grasp_R(yaw: float) -> np.ndarray:
-    """World rotation of the grip site for a top-down grasp of a handle bar on a front
-    whose outward normal is (-cos yaw, -sin yaw, 0): site z down, site x (the fingers'
-    closing axis) along the front's inward normal (cos yaw, sin yaw, 0)."""
-    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
-def base_frame_from_obs(obs) -> tuple:
-    """(R_WB, p_WB) from the privileged ``base_pose`` observation (x, y, z, yaw)."""
-    x, y, z, yaw = np.asarray(obs["base_pose"], float)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, z])
-
-
-def osc_delta_action(obs, target_pos_B, target_R_B, grip: float, pos_scale=0.03, rot_scale=0.25) -> np.ndarray:
-    """The 7-dim OSC_POSE delta action (base frame) that moves the grip site towards
-    ``target_pos_B`` / ``target_R_B`` as fast as the action bounds allow, plus ``grip``
-    (-1 open, 1 close)."""
-    eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
-    R_eef = quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float))
-    dpos = np.clip((np.asarray(target_pos_B, float) - eef) / pos_scale, -1.0, 1.0)
-    drot = np.clip(quat2axisangle(mat2quat(target_R_B @ R_eef.T)) / rot_scale, -1.0, 1.0)
-    return np.concatenate([dpos, drot, [grip]])
-
-
-class HandleExpert:
-    """A privileged scripted policy for the cabinet tasks: go above the handle bar with
-    the hand pointing down and the fingers closing across the bar, descend, close the
-    gripper on the bar, then pull along the front's path. Subclasses give the path
-    (``pull_target``: world position of the handle a step ahead and the front's yaw there).
-
-    ``mode="hook"`` instead keeps the gripper closed, turns the hand so that the closed
-    fingers lie along the bar, puts them into the gap behind the bar and pulls with them.
-
-    Uses the privileged observations ``base_pose``, ``handle_pos`` and the task's joint
-    observation, and MVEnv's ``robot0_base_to_eef_pos/quat``.
-    """
-
-    #: grip-site height above the bar's centre for the pre-grasp, and at the grasp (m)
-    above, grasp_dz = 0.07, -0.003
-    #: grasp point offset from the bar's centre along the front's outward normal (m):
-    #: keeps the inner finger clear of the front
-    grasp_out = 0.004
-    close_steps = 6
-
-    def __init__(self, env, mode="grasp"):
-        if mode not in ("grasp", "hook"):
-            raise ValueError(f"mode must be 'grasp' or 'hook', got {mode!r}")
-        self.env, self.mode = env, mode
-        self.phase, self._t = "approach", 0
-        if mode == "hook":
-            # fingertips in the middle of the gap behind the bar, a little lower
-            self.grasp_out = -(HANDLE_BAR_RADIUS + (HANDLE_STANDOFF - HANDLE_BAR_RADIUS - FRONT_T / 2) / 2)
-            self.grasp_dz = -0.012
-            self.close_steps = 0
-
-    def joint_value(self, obs) -> float:
-        raise NotImplementedError
-
-    def front_yaw(self, q: float) -> float:
-        """Yaw of the front's inward normal at joint value ``q`` (radians)."""
-        raise NotImplementedError
-
-    def pull_target(self, q: float):
-        """World handle position to pull towards and the front yaw there."""
-        raise NotImplementedError
-
-    def act(self, obs) -> np.ndarray:
-        R_WB, p_WB = base_frame_from_obs(obs)
-        to_B = lambda p: R_WB.T @ (np.asarray(p, float) - p_WB)  # noqa: E731
-        q = self.joint_value(obs)
-        yaw = self.front_yaw(q)
-        handle = np.asarray(obs["handle_pos"], float)
-        n_out = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        grasp = handle + self.grasp_out * n_out + np.array([0.0, 0.0, self.grasp_dz])
-        eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
-        grip = 1.0 if self.mode == "hook" else -1.0
-        if self.phase == "approach":
-            target = grasp + np.array([0.0, 0.0, self.above - self.grasp_dz])
-            if np.linalg.norm(to_B(target) - eef) < 0.012:
-                self.phase = "descend"
-        elif self.phase == "descend":
-            target = grasp
-            if np.linalg.norm(to_B(target) - eef) < 0.006:
-                self.phase, self._t = "close", 0
-        elif self.phase == "close":
-            target, grip = grasp, 1.0
-            self._t += 1
-            if self._t >= self.close_steps:
-                self.phase = "pull"
-        else:
-            grip = 1.0
-            ahead, yaw = self.pull_target(q)
-            # keep the current grasp offset while moving the handle along its path
-            target = np.asarray(ahead, float) + (grasp - handle)
-        hand_yaw = yaw + (np.pi / 2 if self.mode == "hook" else 0.0)
-        return osc_delta_action(obs, to_B(target), R_WB.T @ topdown_grasp_R(hand_yaw), grip)
-
-
 # --- clearance checks (used by the tests) -------------------------------------------------
 def upright_boxes(boxes) -> dict:
     """Stack (centre, R, half) boxes that have one axis vertical into arrays for
@@ -497,5 +393,4 @@ def min_clearance_to_base(env, prefixes, set_joint, joint_values, yaw_offsets, p
 
 __all__ = ["Carcass", "DoorSpec", "DrawerSpec", "add_carcass", "add_door", "add_drawer", "add_handle", "add_solid",
            "exclude_contacts_with_world", "upright_boxes", "separation", "base_footprint_local",
-           "footprint_boxes_world", "sim_box_geoms", "min_clearance_to_base", "topdown_grasp_R", "osc_delta_action",
-           "HandleExpert", "HANDLE_RGBA"]
+           "footprint_boxes_world", "sim_box_geoms", "min_clearance_to_base", "HANDLE_RGBA"]

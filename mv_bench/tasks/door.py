@@ -50,11 +50,7 @@ robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``handle_
 ``handle_quat`` (xyzw) of the handle bar's centre and ``door_angle`` (radians, 0 closed),
 in the world frame.
 
-``DoorExpert`` is a privileged scripted policy (handle pose and door angle from the
-observations, OSC delta actions): above the bar, down, close the gripper on it, then pull
-it round the hinge's arc, turning the hand with the door, to 110 deg (about 65 steps).
-``DoorExpert(env, mode="hook")`` hooks the bar with the closed fingers instead (the
-paper's DoorReal). Both open the door at every base yaw offset in [-0.8, 0.4] rad.
+The scripted expert is ``mv_bench.experts.door.DoorExpert``.
 """
 from __future__ import annotations
 
@@ -166,24 +162,5 @@ class MVDoor(MVEnv):
         return sensors + [door_angle]
 
 
-class DoorExpert(cabinet.HandleExpert):
-    """Privileged scripted policy for MVDoor (see the module docstring): ``act(obs)``
-    returns the next 7-dim action from the privileged observations."""
-
-    #: how far ahead along the arc to aim while pulling, and the angle to pull to (radians)
-    lead = np.deg2rad(12.0)
-    target_angle = np.deg2rad(110.0)
-
-    def joint_value(self, obs) -> float:
-        return float(np.ravel(obs["door_angle"])[0])
-
-    def front_yaw(self, q: float) -> float:
-        return q
-
-    def pull_target(self, q: float):
-        a = min(q + self.lead, self.target_angle)
-        return DOOR.handle_pos(a), a
-
-
-__all__ = ["MVDoor", "DoorExpert", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE", "START_BOX_CENTRE_B",
+__all__ = ["MVDoor", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE", "START_BOX_CENTRE_B",
            "START_BOX_HALF_B", "START_EEF_R_B"]

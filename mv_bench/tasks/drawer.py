@@ -48,10 +48,7 @@ robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``handle_
 ``handle_quat`` (xyzw) of the handle bar's centre (world frame) and ``drawer_opening``
 (metres, 0 closed).
 
-``DrawerExpert`` is a privileged scripted policy: above the bar, down, close the gripper on
-it, pull straight out along -x to the end stop (about 55 steps); ``mode="hook"`` hooks the
-bar with the closed fingers instead. Both open the drawer at every base yaw offset in
-[-0.8, 0.4] rad.
+The scripted expert is ``mv_bench.experts.drawer.DrawerExpert``.
 """
 from __future__ import annotations
 
@@ -158,22 +155,4 @@ class MVDrawer(MVEnv):
         return sensors + [drawer_opening]
 
 
-class DrawerExpert(cabinet.HandleExpert):
-    """Privileged scripted policy for MVDrawer (see the module docstring): ``act(obs)``
-    returns the next 7-dim action from the privileged observations."""
-
-    #: how far ahead to aim while pulling, and the opening to pull to (beyond the end stop)
-    lead = 0.05
-    target_opening = DRAWER.travel + 0.01
-
-    def joint_value(self, obs) -> float:
-        return float(np.ravel(obs["drawer_opening"])[0])
-
-    def front_yaw(self, q: float) -> float:
-        return 0.0
-
-    def pull_target(self, q: float):
-        return DRAWER.handle_pos(min(q + self.lead, self.target_opening)), 0.0
-
-
-__all__ = ["MVDrawer", "DrawerExpert", "DRAWER", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE"]
+__all__ = ["MVDrawer", "DRAWER", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE"]
