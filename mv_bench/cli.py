@@ -5,6 +5,7 @@
     mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
     mv-bench collect --task door --view multiview --episodes 200 --out data/door_multiview.hdf5 --workers 2 --seed 0
     mv-bench validate DATASET
+    mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 [--seed 0] [--output DIR]
     mv-bench teleop --task door --view multiview --out data/door_teleop.hdf5 [--device keyboard]
 
 Bad input (an unknown task, a bad value) gets a one-line error and exit code 2.
@@ -63,15 +64,21 @@ def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
     return written
 
 
-def quickstart(out_dir: str, steps: int = 30) -> None:
-    """Build every task in both views, run a short random rollout, report the measured
-    step rates and save the views. Training and evaluation join this job as the
-    benchmark harness lands; nothing here is a policy result."""
+def quickstart(out_dir: str, steps: int = 30, demos: int = 4) -> None:
+    """The main job as far as the pipeline reaches today: build every task in both views
+    and measure its step rate, collect a small expert dataset of Door in multiview,
+    validate it (replay included), and save the views. Policy training and evaluation
+    join this job as those layers land; nothing printed here is a policy result."""
+    import shutil
+
     import numpy as np
 
+    from mv_bench.data.collect import collect
+    from mv_bench.data.validate import validate
     from mv_bench.tasks import TASKS, VIEWS, make_env
 
-    print("mv-bench quickstart: environments (policy training/evaluation are not part of this build yet)")
+    os.makedirs(out_dir, exist_ok=True)
+    print("mv-bench quickstart 1/3: environments")
     print(f"{'task':18s}{'view':11s}{'obs keys':>9s}{'act dim':>9s}{'steps/s':>10s}")
     for task in sorted(TASKS):
         for view in VIEWS:
@@ -87,8 +94,19 @@ def quickstart(out_dir: str, steps: int = 30) -> None:
             rate = steps / (time.perf_counter() - start)
             print(f"{task:18s}{view:11s}{len(obs):9d}{env.action_dim:9d}{rate:10.1f}")
             env.close()
+    print(f"mv-bench quickstart 2/3: {demos} expert demos of door/multiview")
+    dataset = os.path.join(out_dir, "door_multiview.hdf5")
+    for stale in (dataset, dataset + ".parts"):
+        if os.path.isdir(stale):
+            shutil.rmtree(stale)
+        elif os.path.exists(stale):
+            os.remove(stale)
+    report = collect("door", "multiview", demos, dataset, seed=0, workers=min(2, os.cpu_count() or 1), counts=())
+    print(f"{dataset}: {report.demos} demos, {report.failures} failed attempts, {report.steps_per_second:.0f} steps/s")
+    print(validate(dataset).text())
+    print("mv-bench quickstart 3/3: views")
     paths = render_views(sorted(TASKS), DEFAULT_YAWS, os.path.join(out_dir, "views"))
-    print(f"views: {len(paths)} images in {os.path.join(out_dir, 'views')}")
+    print(f"{len(paths)} images in {os.path.join(out_dir, 'views')}")
 
 
 def _collect(args) -> int:
@@ -158,6 +176,10 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--device", choices=["keyboard", "spacemouse"], default="keyboard")
     p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser("train", help="train the paper's BC policy (5-member ensemble, early stopping)")
+    from mv_bench.training.train import add_arguments as add_train_arguments
+
+    add_train_arguments(p)
     p = sub.add_parser("validate", help="check a dataset against the mv_bench format")
     p.add_argument("dataset")
     p.add_argument("--replay", type=int, default=2, help="demos to replay (default 2)")
@@ -178,6 +200,10 @@ def main(argv=None) -> int:
                 print(path)
         elif args.command == "collect":
             return _collect(args)
+        elif args.command == "train":
+            from mv_bench.training.train import run as run_training
+
+            return run_training(args)
         elif args.command == "teleop":
             return _teleop(args)
         elif args.command == "validate":

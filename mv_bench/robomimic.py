@@ -44,9 +44,11 @@ def main(argv=None):
         return 2
 
     import mv_bench  # noqa: F401  (registers mv_bench robots and tasks with robosuite)
+    from mv_bench import training
     from mv_bench.compat import robomimic as compat
 
     compat.apply()
+    training.register()  # mv_bench's encoder for configs, the bc_ensemble algo, checkpoint loading
     report = compat.TrainReport()
     init_globals = {"print": report} if script == "train" else None
     sys.argv = [script, *args]

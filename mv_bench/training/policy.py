@@ -1,0 +1,146 @@
+"""The evaluation policy interface: anything with ``reset()`` and ``__call__(obs) -> action``.
+
+``obs`` is an mv_bench env's raw observation dict (``env.reset()`` / ``env.step()``:
+``basecam_image`` uint8 (48, 64, 3), ``basecam_depth`` float32 (48, 64, 1), the
+proprioceptive keys, and privileged keys a policy must not use); the action is a numpy
+array in the env's action space. ``reset()`` is called before each episode.
+
+* :class:`CheckpointPolicy`: a robomimic checkpoint (``bc`` from ``mv-bench train
+  --ensemble 1`` or robomimic's own ``train``; ``bc_ensemble`` from ``mv-bench train``),
+  through robomimic's ``RolloutPolicy`` (an :class:`~mv_bench.training.ensemble.EnsemblePolicy`
+  for ensembles: mean action; per-step member spread in ``spreads``). It passes only the
+  keys the policy was trained on, processed as robomimic processes them.
+* :class:`CallablePolicy`: a user's function ``f(obs) -> action`` (optional ``reset``).
+* :func:`as_policy`: a checkpoint path, a policy, or a callable -> a policy.
+* :func:`rollout`: one episode of a policy in an env; :func:`env_from_checkpoint` builds the
+  env a checkpoint was trained for (mv_bench's own, not robomimic's wrapper).
+"""
+from __future__ import annotations
+
+import json
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What the evaluation scores."""
+
+    def reset(self) -> None: ...
+
+    def __call__(self, obs: dict) -> np.ndarray: ...
+
+
+class CallablePolicy:
+    """A function ``fn(obs) -> action`` as a :class:`Policy`; ``reset_fn`` (optional) runs
+    before each episode."""
+
+    def __init__(self, fn: Callable[[dict], np.ndarray], reset_fn: Callable[[], None] | None = None):
+        self.fn = fn
+        self.reset_fn = reset_fn
+
+    def reset(self) -> None:
+        if self.reset_fn is not None:
+            self.reset_fn()
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        return np.asarray(self.fn(obs), dtype=np.float64)
+
+
+class CheckpointPolicy:
+    """A robomimic checkpoint as a :class:`Policy`.
+
+    Args:
+        path: the ``.pth`` checkpoint (loaded with full unpickling: only load checkpoints
+            you trust, see ``mv_bench.compat.robomimic.load_checkpoints_with_pickle``).
+        device: torch device (default: CPU unless the config asks for CUDA and it exists).
+
+    Attributes: ``rollout_policy`` (robomimic's ``RolloutPolicy``), ``ckpt`` (the checkpoint
+    dict), ``obs_modalities`` ({key: modality} the policy reads), ``is_ensemble``.
+    """
+
+    def __init__(self, path: str, device=None):
+        import robomimic.utils.file_utils as FileUtils
+
+        from mv_bench import training
+        from mv_bench.compat import robomimic as compat
+
+        compat.apply()
+        training.register()
+        self.path = path
+        self.rollout_policy, self.ckpt = FileUtils.policy_from_checkpoint(ckpt_path=path, device=device)
+        config = json.loads(self.ckpt["config"])
+        self.obs_modalities = {k: m for m, keys in config["observation"]["modalities"]["obs"].items() for k in keys}
+        from mv_bench.training.ensemble import EnsemblePolicy
+
+        self.is_ensemble = isinstance(self.rollout_policy, EnsemblePolicy)
+
+    @property
+    def spreads(self) -> list:
+        """Per-step member spread of the current episode (ensembles; else empty)."""
+        return list(getattr(self.rollout_policy, "spreads", []))
+
+    def reset(self) -> None:
+        self.rollout_policy.start_episode()
+
+    def prepare(self, obs: dict) -> dict:
+        """The policy's keys of a raw env observation, processed as robomimic does
+        (images to float CHW in [0, 1])."""
+        import robomimic.utils.obs_utils as ObsUtils
+
+        out = {}
+        for key, modality in self.obs_modalities.items():
+            if key not in obs:
+                raise KeyError(f"observation has no key {key!r}, which policy {self.path} uses")
+            value = np.asarray(obs[key])
+            if modality in ("rgb", "depth"):
+                value = ObsUtils.process_obs(value, obs_modality=modality)
+            out[key] = value
+        return out
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        return np.asarray(self.rollout_policy(self.prepare(obs)), dtype=np.float64)
+
+
+def as_policy(obj) -> Policy:
+    """A :class:`Policy` from a checkpoint path, a policy, or a callable."""
+    if isinstance(obj, str):
+        return CheckpointPolicy(obj)
+    if isinstance(obj, Policy):
+        return obj
+    if callable(obj):
+        return CallablePolicy(obj)
+    raise TypeError(f"not a policy: {obj!r} (need reset() and __call__(obs), a callable, or a checkpoint path)")
+
+
+def env_from_checkpoint(ckpt: dict, **overrides):
+    """The mv_bench env of a checkpoint's ``env_metadata`` (robosuite.make with the
+    recorded kwargs; ``overrides`` replace them, e.g. ``view=``, ``seed=``)."""
+    import robosuite
+
+    import mv_bench  # noqa: F401  (registers the tasks)
+
+    meta = ckpt["env_metadata"]
+    kwargs = {**meta["env_kwargs"], **overrides}
+    return robosuite.make(meta["env_name"], **kwargs)
+
+
+def rollout(policy, env, seed: int | None = None, horizon: int | None = None) -> dict:
+    """Run one episode of ``policy`` (anything :func:`as_policy` takes) in mv_bench env
+    ``env`` from ``env.reset(seed=seed)``. Returns {success, steps, return}."""
+    policy = as_policy(policy)
+    obs = env.reset(seed=seed)
+    policy.reset()
+    total, steps, success, done = 0.0, 0, False, False
+    limit = horizon if horizon is not None else env.horizon
+    while not done and steps < limit:
+        action = policy(obs)
+        obs, reward, done, info = env.step(action)
+        total += float(reward)
+        steps += 1
+        success = success or bool(info.get("success", False))
+    return {"success": success, "steps": steps, "return": total}
+
+
+__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "as_policy", "env_from_checkpoint", "rollout"]
