@@ -84,7 +84,7 @@ def record_teleop(env, device, out: str, episodes: int, seed: int = 0, pos_gain=
         obs = env.reset(seed=env_seed)
         device.start_control()
         episode = dict(obs=[], next_obs=[], actions=[], rewards=[], dones=[], states=[],
-                       model_file=env.sim.model.get_xml(), base_pose=np.asarray(obs["base_pose"]).copy(), seed=env_seed)
+                       model_file=env.model.get_xml(), base_pose=np.asarray(obs["base_pose"]).copy(), seed=env_seed)
         success = done = False
         while not done:
             state = device.get_controller_state()

@@ -40,7 +40,7 @@ def run_episode(env, expert: Expert, seed: int | None = None, record: bool = Fal
     episode = None
     if record:
         episode = dict(obs=[], next_obs=[], actions=[], executed_actions=[], rewards=[], dones=[], states=[],
-                       model_file=env.sim.model.get_xml(), base_pose=np.asarray(obs["base_pose"]).copy())
+                       model_file=env.model.get_xml(), base_pose=np.asarray(obs["base_pose"]).copy())
     success, steps, done = False, 0, False
     while not done:
         executed, clean = expert.act(obs)

@@ -332,6 +332,13 @@ class MVPandaRobot(FixedBaseRobot):
         self.sim.data.qvel[self._ref_base_qvel] = 0.0
         self.sim.forward()
         super().reset(deterministic=deterministic, rng=rng)
+        # robosuite builds the controllers before it sets the gripper's joints, and a
+        # controller's first step reuses the state it read when built: refresh it from the
+        # final reset state, so an episode's first step depends on the sim state alone
+        # (which is what makes a saved state replay exactly).
+        self.sim.forward()
+        for controller in self.part_controllers.values():
+            controller.update(force=True)
 
     def get_base_pose(self) -> BasePose:
         """The base pose now, read from the simulator state."""

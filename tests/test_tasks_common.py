@@ -1,0 +1,69 @@
+"""Properties every task must have: identical spaces across views, initial states that are
+a function of the seed alone (across fresh processes), and demos that replay exactly."""
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import mv_bench  # noqa: F401
+from mv_bench.data.collect import collect
+from mv_bench.data.validate import validate
+from mv_bench.tasks import TASKS, VIEWS, make_env
+
+FINGERPRINT = r"""
+import hashlib, json, sys
+import mv_bench
+from mv_bench.tasks import TASKS, VIEWS, make_env
+out = {}
+for task in sorted(TASKS):
+    for view in VIEWS:
+        env = make_env(task, view=view, seed=7)
+        obs = env.reset()
+        h = hashlib.sha256(env.sim.get_state().flatten().tobytes())
+        h.update(obs["basecam_image"].tobytes()); h.update(obs["basecam_depth"].tobytes())
+        out[f"{task}/{view}"] = h.hexdigest()
+        env.close()
+print(json.dumps(out))
+"""
+
+
+def test_seeded_initial_states_and_images_match_across_fresh_processes():
+    runs = [subprocess.run([sys.executable, "-c", FINGERPRINT], capture_output=True, text=True, timeout=600)
+            for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr[-2000:]
+    a, b = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
+    assert a == b
+    assert len(set(a.values())) == len(a) == 2 * len(TASKS)  # and every (task, view) differs
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_observation_and_action_specs_identical_across_views(task):
+    specs = []
+    for view in VIEWS:
+        env = make_env(task, view=view, seed=0)
+        obs = env.reset()
+        specs.append(({k: (np.asarray(v).shape, np.asarray(v).dtype) for k, v in obs.items()},
+                      [a.tolist() for a in env.action_spec]))
+        env.close()
+    assert specs[0] == specs[1]
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_collected_demo_replays_through_robomimic(task, tmp_path):
+    """One multiview expert demo per task: our replay stays within 1e-5 of the recorded
+    states, and robomimic's playback_dataset --use-actions reports nothing larger."""
+    out = str(tmp_path / f"{task}.hdf5")
+    collect(task, "multiview", 1, out, seed=1, counts=(), progress=False)
+    report = validate(out, replay_demos=1)
+    assert report.ok, report.text()
+    proc = subprocess.run([sys.executable, "-m", "mv_bench.robomimic", "playback_dataset", "--dataset", out,
+                           "--use-actions", "--n", "1"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import re
+
+    diverged = [float(x) for x in re.findall(r"diverged by ([0-9.e+-]+)", proc.stdout + proc.stderr)]
+    assert all(d < 1e-5 for d in diverged), max(diverged)
