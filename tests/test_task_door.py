@@ -109,12 +109,12 @@ def test_door_range_beyond_90_deg_and_open_door_clear_of_robot():
         e.reset()
         e.set_door_angle(DOOR.angle_max)
         m, d = e.sim.model, e.sim.data
-        door_bodies = {e.door_body_id, e.handle_body_id}
+        door_bodies = {e.front_body_id, e.handle_body_id}
         touching = [(m.geom_id2name(c.geom1), m.geom_id2name(c.geom2)) for c in d.contact[:d.ncon]
                     if m.geom_bodyid[c.geom1] in door_bodies or m.geom_bodyid[c.geom2] in door_bodies]
         assert touching == []
         # and the hinge stops there: pushing past the limit leaves it at <= the limit
-        e.sim.data.qvel[e.hinge_qvel_addr] = 2.0
+        e.sim.data.qvel[e.front_qvel_addr] = 2.0
         for _ in range(5):
             e.step(np.zeros(7))
         assert e.door_angle() <= DOOR.angle_max + 0.02
@@ -231,11 +231,11 @@ def test_door_does_not_swing_freely(env):
     """A door flicked open at 2 rad/s stops within a few tenths of a second and stays put."""
     env.reset()
     env.set_door_angle(np.deg2rad(40.0))
-    env.sim.data.qvel[env.hinge_qvel_addr] = 2.0
+    env.sim.data.qvel[env.front_qvel_addr] = 2.0
     for _ in range(5):
         env.step(np.zeros(7))
     stopped = env.door_angle()
-    assert abs(env.sim.data.qvel[env.hinge_qvel_addr]) < 1e-3
+    assert abs(env.sim.data.qvel[env.front_qvel_addr]) < 1e-3
     assert stopped - np.deg2rad(40.0) < np.deg2rad(45.0)
     for _ in range(10):
         env.step(np.zeros(7))

@@ -88,11 +88,11 @@ def test_drawer_travel_and_no_contact_with_carcass_or_robot():
         e.reset()
         e.set_drawer_opening(DRAWER.travel)
         m, d = e.sim.model, e.sim.data
-        bodies = {e.drawer_body_id, e.handle_body_id}
+        bodies = {e.front_body_id, e.handle_body_id}
         touching = [(m.geom_id2name(c.geom1), m.geom_id2name(c.geom2)) for c in d.contact[:d.ncon]
                     if m.geom_bodyid[c.geom1] in bodies or m.geom_bodyid[c.geom2] in bodies]
         assert touching == []
-        e.sim.data.qvel[e.slide_qvel_addr] = 1.0  # flung outwards: the end stop holds it
+        e.sim.data.qvel[e.front_qvel_addr] = 1.0  # flung outwards: the end stop holds it
         for _ in range(5):
             e.step(np.zeros(7))
         assert e.drawer_opening() <= DRAWER.travel + 0.005
@@ -205,11 +205,11 @@ def test_drawer_does_not_slide_freely(env):
     """A drawer flicked out at 0.5 m/s stops within a few centimetres and stays put."""
     env.reset()
     env.set_drawer_opening(0.05)
-    env.sim.data.qvel[env.slide_qvel_addr] = 0.5
+    env.sim.data.qvel[env.front_qvel_addr] = 0.5
     for _ in range(5):
         env.step(np.zeros(7))
     stopped = env.drawer_opening()
-    assert abs(env.sim.data.qvel[env.slide_qvel_addr]) < 1e-3
+    assert abs(env.sim.data.qvel[env.front_qvel_addr]) < 1e-3
     assert 0.05 < stopped < 0.05 + 0.06
     for _ in range(10):
         env.step(np.zeros(7))

@@ -55,11 +55,10 @@ The scripted expert is ``mv_bench.experts.door.DoorExpert``.
 from __future__ import annotations
 
 import numpy as np
-from robosuite.utils.observables import sensor
 
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks import cabinet
-from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, CabinetEnv
 
 # --- Scene (world frame, metres) -----------------------------------------------------------
 CARCASS = cabinet.Carcass(front_x=0.70, centre_y=0.10, bottom_z=0.42, top_z=0.81, width=0.34, depth=0.36)
@@ -67,14 +66,7 @@ DOOR = cabinet.DoorSpec(carcass=CARCASS, angle_max=np.deg2rad(125.0), damping=1.
 HANDLE_CLOSED = DOOR.handle_pos(0.0)
 WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.80])
 
-#: the arm's start: centre and half sizes of the box the grip site is drawn from (base
-#: frame B), and its orientation in B (hand pointing down, fingers closing along B's y)
-START_BOX_CENTRE_B = np.array([0.46, -0.05, 1.00])
-START_BOX_HALF_B = np.array([0.06, 0.025, 0.025])
-START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-class MVDoor(MVEnv):
+class MVDoor(CabinetEnv):
     """Open a cabinet door past 90 degrees by its handle, seen from the base camera. See
     the module docstring."""
 
@@ -88,78 +80,29 @@ class MVDoor(MVEnv):
     success_angle = np.deg2rad(90.0)
     door = DOOR
 
-    # --- scene -----------------------------------------------------------------------------
-    def _load_scene(self, arena):
-        cabinet.add_carcass(arena.worldbody, "cabinet", CARCASS)
-        cabinet.add_door(arena.worldbody, "door", DOOR)
-        cabinet.exclude_contacts_with_world(arena, "door")
-        cabinet.exclude_contacts_with_world(arena, "door_handle")
-        return []
+    carcass = CARCASS
+    front_name = "door"
+    front_joint = "door_hinge"
+    front_sensor_name = "door_angle"
 
-    def _setup_references(self):
-        super()._setup_references()
-        m = self.sim.model
-        self.door_body_id = m.body_name2id("door")
-        self.handle_body_id = m.body_name2id("door_handle")
-        self.hinge_qpos_addr = m.get_joint_qpos_addr("door_hinge")
-        self.hinge_qvel_addr = m.get_joint_qvel_addr("door_hinge")
-        self.handle_geoms = [m.geom_id2name(g) for g in range(m.ngeom)
-                             if m.geom_bodyid[g] == self.handle_body_id and m.geom_contype[g] != 0]
-
-    # --- initial-state randomisation ---------------------------------------------------------
-    def _prepare_robot_start(self):
-        if getattr(self, "_start_q_centre", None) is None:
-            self._start_q_centre = self.arm_qpos_for_eef(START_BOX_CENTRE_B, START_EEF_R_B, iters=300)
-        pos = START_BOX_CENTRE_B + self.rng.uniform(-START_BOX_HALF_B, START_BOX_HALF_B)
-        self.robots[0].init_qpos = self.arm_qpos_for_eef(pos, START_EEF_R_B, q_start=self._start_q_centre, iters=200)
-
-    def _randomize_episode(self):
-        self.set_door_angle(0.0)
+    def _add_front(self, worldbody):
+        cabinet.add_door(worldbody, "door", DOOR)
 
     # --- state access ---------------------------------------------------------------------------
     def door_angle(self) -> float:
         """The hinge angle (radians): 0 closed, growing as the door opens."""
-        return float(self.sim.data.qpos[self.hinge_qpos_addr])
+        return self.front_position()
 
     def set_door_angle(self, angle: float) -> None:
         """Put the door at ``angle`` (radians), at rest; calls ``sim.forward()``."""
-        self.sim.data.qpos[self.hinge_qpos_addr] = angle
-        self.sim.data.qvel[self.hinge_qvel_addr] = 0.0
-        self.sim.forward()
-
-    def handle_pos(self) -> np.ndarray:
-        """World position of the handle bar's centre."""
-        return np.array(self.sim.data.body_xpos[self.handle_body_id])
+        self.set_front_position(angle)
 
     # --- success and reward -------------------------------------------------------------------
     def _check_success(self) -> bool:
         return self.door_angle() > self.success_angle
 
-    def reward(self, action=None) -> float:
-        if self._check_success():
-            reward = 2.5
-        elif self.reward_shaping:
-            gripper = self.robots[0].gripper
-            eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
-            reward = 1.0 - np.tanh(10.0 * np.linalg.norm(eef - self.handle_pos()))
-            if self.check_contact(gripper, self.handle_geoms):
-                reward += 0.25
-                if self._check_grasp(gripper=gripper, object_geoms=self.handle_geoms):
-                    reward += 0.25
-            reward += float(np.clip(self.door_angle() / self.success_angle, 0.0, 1.0))
-        else:
-            reward = 0.0
-        return reward * self.reward_scale / 2.5
-
-    # --- observations ---------------------------------------------------------------------------
-    def _object_sensors(self):
-        sensors = self._body_pose_sensors("handle", "handle_body_id")
-
-        @sensor(modality="object")
-        def door_angle(obs_cache):
-            return np.array([self.door_angle()])
-
-        return sensors + [door_angle]
+    def progress(self) -> float:
+        return self.door_angle() / self.success_angle
 
 
 __all__ = ["MVDoor", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE", "START_BOX_CENTRE_B",

@@ -53,12 +53,10 @@ The scripted expert is ``mv_bench.experts.drawer.DrawerExpert``.
 from __future__ import annotations
 
 import numpy as np
-from robosuite.utils.observables import sensor
 
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks import cabinet
-from mv_bench.tasks.base import MVEnv
-from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
+from mv_bench.tasks.cabinet_env import CabinetEnv
 
 # --- Scene (world frame, metres) -----------------------------------------------------------
 CARCASS = cabinet.Carcass(front_x=0.738, centre_y=0.0, bottom_z=0.60, top_z=0.81, width=0.44, depth=0.40)
@@ -67,7 +65,7 @@ HANDLE_CLOSED = DRAWER.handle_pos(0.0)
 WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.80])
 
 
-class MVDrawer(MVEnv):
+class MVDrawer(CabinetEnv):
     """Pull a drawer open to within 2 cm of its full extension, seen from the base camera.
     See the module docstring."""
 
@@ -81,78 +79,29 @@ class MVDrawer(MVEnv):
     #: opening at and beyond which the task is solved (metres)
     success_opening = DRAWER.travel - 0.02
 
-    # --- scene -----------------------------------------------------------------------------
-    def _load_scene(self, arena):
-        cabinet.add_carcass(arena.worldbody, "cabinet", CARCASS)
-        cabinet.add_drawer(arena.worldbody, "drawer", DRAWER)
-        cabinet.exclude_contacts_with_world(arena, "drawer")
-        cabinet.exclude_contacts_with_world(arena, "drawer_handle")
-        return []
+    carcass = CARCASS
+    front_name = "drawer"
+    front_joint = "drawer_slide"
+    front_sensor_name = "drawer_opening"
 
-    def _setup_references(self):
-        super()._setup_references()
-        m = self.sim.model
-        self.drawer_body_id = m.body_name2id("drawer")
-        self.handle_body_id = m.body_name2id("drawer_handle")
-        self.slide_qpos_addr = m.get_joint_qpos_addr("drawer_slide")
-        self.slide_qvel_addr = m.get_joint_qvel_addr("drawer_slide")
-        self.handle_geoms = [m.geom_id2name(g) for g in range(m.ngeom)
-                             if m.geom_bodyid[g] == self.handle_body_id and m.geom_contype[g] != 0]
-
-    # --- initial-state randomisation ---------------------------------------------------------
-    def _prepare_robot_start(self):
-        if getattr(self, "_start_q_centre", None) is None:
-            self._start_q_centre = self.arm_qpos_for_eef(START_BOX_CENTRE_B, START_EEF_R_B, iters=300)
-        pos = START_BOX_CENTRE_B + self.rng.uniform(-START_BOX_HALF_B, START_BOX_HALF_B)
-        self.robots[0].init_qpos = self.arm_qpos_for_eef(pos, START_EEF_R_B, q_start=self._start_q_centre, iters=200)
-
-    def _randomize_episode(self):
-        self.set_drawer_opening(0.0)
+    def _add_front(self, worldbody):
+        cabinet.add_drawer(worldbody, "drawer", DRAWER)
 
     # --- state access ---------------------------------------------------------------------------
     def drawer_opening(self) -> float:
         """How far the drawer is out (metres): 0 closed, ``DRAWER.travel`` fully open."""
-        return float(self.sim.data.qpos[self.slide_qpos_addr])
+        return self.front_position()
 
     def set_drawer_opening(self, opening: float) -> None:
         """Put the drawer at ``opening`` (metres), at rest; calls ``sim.forward()``."""
-        self.sim.data.qpos[self.slide_qpos_addr] = opening
-        self.sim.data.qvel[self.slide_qvel_addr] = 0.0
-        self.sim.forward()
-
-    def handle_pos(self) -> np.ndarray:
-        """World position of the handle bar's centre."""
-        return np.array(self.sim.data.body_xpos[self.handle_body_id])
+        self.set_front_position(opening)
 
     # --- success and reward -------------------------------------------------------------------
     def _check_success(self) -> bool:
         return self.drawer_opening() >= self.success_opening
 
-    def reward(self, action=None) -> float:
-        if self._check_success():
-            reward = 2.5
-        elif self.reward_shaping:
-            gripper = self.robots[0].gripper
-            eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
-            reward = 1.0 - np.tanh(10.0 * np.linalg.norm(eef - self.handle_pos()))
-            if self.check_contact(gripper, self.handle_geoms):
-                reward += 0.25
-                if self._check_grasp(gripper=gripper, object_geoms=self.handle_geoms):
-                    reward += 0.25
-            reward += float(np.clip(self.drawer_opening() / self.success_opening, 0.0, 1.0))
-        else:
-            reward = 0.0
-        return reward * self.reward_scale / 2.5
-
-    # --- observations ---------------------------------------------------------------------------
-    def _object_sensors(self):
-        sensors = self._body_pose_sensors("handle", "handle_body_id")
-
-        @sensor(modality="object")
-        def drawer_opening(obs_cache):
-            return np.array([self.drawer_opening()])
-
-        return sensors + [drawer_opening]
+    def progress(self) -> float:
+        return self.drawer_opening() / self.success_opening
 
 
 __all__ = ["MVDrawer", "DRAWER", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE"]
