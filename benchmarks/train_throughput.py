@@ -63,7 +63,6 @@ def setup(members, batch, device, data):
     """(trainer, plain single networks with optimisers) for the bc_paper architecture."""
     from collections import OrderedDict
 
-    import torch
     import robomimic.utils.obs_utils as ObsUtils
     from robomimic.algo import algo_factory
 

@@ -50,7 +50,6 @@ import os
 import random
 import sys
 import time
-from collections import OrderedDict
 
 import numpy as np
 
