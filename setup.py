@@ -13,6 +13,9 @@ PINNED = [
     "torchvision==0.29.1",  # matching torchvision (robomimic imports it)
     "numpy==1.26.4",  # robosuite 1.5.2 / numba settle on numpy 1.26
 ]
+# The optional Ray backend of ``mv-bench run`` (``pip install -e .[ray]``), pinned to the
+# release its tests ran on.
+RAY = ["ray==2.61.0"]
 
 setup(
     name="mv_bench",
@@ -29,9 +32,10 @@ setup(
         ]
     },
     include_package_data=True,
-    install_requires=PINNED + ["gymnasium", "h5py", "imageio", "numba", "tqdm"],
+    install_requires=PINNED + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
         "test": ["pytest"],
+        "ray": RAY,
     },
     entry_points={"console_scripts": ["mv-bench=mv_bench.cli:main"]},
 )

@@ -1,0 +1,148 @@
+"""What each kind of benchmark job does: :func:`execute` runs one and returns its record.
+
+Where things go (``paths``: :class:`Paths`)::
+
+    <work>/data/<task>_<view>.hdf5                          collect: the expert dataset
+    <work>/train/<task>_<view>_<N>demos_seed<S>/            train: mv-bench train's output
+    <results>/runs/<suite>/<job id>.json                    every job: its record
+    <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
+
+Datasets and checkpoints are large and stay in the work folder (``data/suites/<suite>``
+by default, not in git); records and videos are the results.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import time
+
+from mv_bench.benchmark import records
+from mv_bench.benchmark.suite import Job
+
+
+@dataclasses.dataclass(frozen=True)
+class Paths:
+    """The suite's folders: ``work`` for datasets and checkpoints, ``results`` for records
+    (``results/runs``), videos and the report."""
+
+    suite: str
+    work: str
+    results: str
+
+    @property
+    def runs(self) -> str:
+        return os.path.join(self.results, "runs")
+
+    def record(self, job: Job) -> str:
+        return records.record_path(self.runs, self.suite, job.id)
+
+    def dataset(self, task: str, view: str) -> str:
+        return os.path.join(self.work, "data", f"{task}_{view}.hdf5")
+
+    def train_dir(self, task: str, view: str, demos: int, seed: int) -> str:
+        return os.path.join(self.work, "train", f"{task}_{view}_{demos}demos_seed{seed}")
+
+    def checkpoint(self, task: str, view: str, demos: int, seed: int) -> str:
+        return os.path.join(self.train_dir(task, view, demos, seed), "model_best.pth")
+
+    def artifact(self, job: Job) -> str | None:
+        """The file later jobs read from ``job`` (None for eval jobs)."""
+        p = job.params
+        if job.kind == "collect":
+            return self.dataset(job.task, p["view"])
+        if job.kind == "train":
+            return self.checkpoint(job.task, p["view"], p["demos"], p["seed"])
+        return None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _merge(base: dict, overrides: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in overrides.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
+    from mv_bench.data.collect import collect
+    from mv_bench.experts import DARTNoise
+
+    p = job.params
+    out = paths.dataset(job.task, p["view"])
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    if os.path.exists(out):  # a finished dataset whose record was not written: redo it from scratch
+        os.remove(out)
+    noise = DARTNoise(p["dart_sigma"]) if p["dart_sigma"] else None
+    report = collect(job.task, p["view"], p["episodes"], out, seed=p["seed"], workers=p["workers"], noise=noise,
+                     resume=resume and os.path.isdir(out + ".parts"), counts=p["counts"], progress=progress)
+    return {"view": p["view"], "dataset": os.path.abspath(out), "demos": report.demos, "attempts": report.attempts,
+            "failures": report.failures, "steps": report.steps}
+
+
+def run_train(job: Job, paths: Paths, progress: bool) -> dict:
+    import torch
+
+    from mv_bench.training.train import load_config, train
+
+    p = job.params
+    torch.set_num_threads(job.cpus)
+    out = paths.train_dir(job.task, p["view"], p["demos"], p["seed"])
+    os.makedirs(out, exist_ok=True)
+    with open(p["config"]) as f:
+        merged = _merge(json.load(f), p["overrides"])
+    config_path = os.path.join(out, "suite_config.json")
+    with open(config_path, "w") as f:
+        json.dump(merged, f, indent=1)
+    config = load_config(config_path, p["ensemble"], init=p["init"])
+    summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
+                    demos=p["demos"], log=print if progress else (lambda *a: None))
+    return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
+            "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
+            "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"]}
+
+
+def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
+    import torch
+
+    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.training.policy import CheckpointPolicy
+
+    p = job.params
+    torch.set_num_threads(1)
+    checkpoint = paths.checkpoint(job.task, p["train_view"], p["demos"], p["seed"])
+    if not os.path.isfile(checkpoint):
+        raise FileNotFoundError(f"checkpoint {checkpoint} does not exist (its train job has not run)")
+    env_kwargs = {} if p["yaw_range"] is None else {"base_yaw_range": tuple(p["yaw_range"])}
+    video_dir = os.path.join(paths.results, "videos", paths.suite) if p["videos"] else None
+    result = evaluate(lambda: CheckpointPolicy(checkpoint, device="cpu"), job.task, p["eval_view"], p["episodes"],
+                      env_seed=p["env_seed"], workers=p["workers"], env_kwargs=env_kwargs, video_dir=video_dir,
+                      video_stem=job.id.replace("/", "_"), progress=progress, desc=job.id)
+    fields = {k: p[k] for k in ("policy", "train_view", "train_yaw_range", "demos", "seed", "eval_view", "yaw_range",
+                                "env_seed")}
+    fields["policy_source"] = os.path.abspath(checkpoint)
+    fields.update({k: result[k] for k in ("episodes", "successes", "success_rate", "episode_success", "episode_returns",
+                                          "episode_steps", "episode_base_yaw", "mean_base_yaw")})
+    fields["videos"] = {k: os.path.relpath(v, paths.results) for k, v in result.get("videos", {}).items()}
+    return fields
+
+
+def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True) -> dict:
+    """Run ``job`` and return its record (not written: the caller writes it)."""
+    start = time.perf_counter()
+    if job.kind == "collect":
+        fields = run_collect(job, paths, resume, progress)
+    elif job.kind == "train":
+        fields = run_train(job, paths, progress)
+    elif job.kind == "eval":
+        fields = run_eval(job, paths, progress)
+    else:
+        raise ValueError(f"unknown job kind {job.kind!r}")
+    return records.make_record(job.kind, paths.suite, job.id, job.task, job.config_hash,
+                               time.perf_counter() - start, **fields)
+
+
+__all__ = ["Paths", "execute"]

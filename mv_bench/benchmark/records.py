@@ -1,0 +1,188 @@
+"""Run records: one JSON file per finished benchmark job, under ``results/runs/``.
+
+A record is written once, atomically (a temporary file in the same folder, then a
+rename), when its job has finished; a job whose record exists is done. Every record has
+the common fields below, plus those of its kind.
+
+Common fields::
+
+    schema        "mv_bench.run_record/1"
+    kind          "collect" | "train" | "eval"
+    suite         the suite's name ("quick", "paper", ...; "outside" for mv-bench eval)
+    job           the job's id, unique within the suite ("eval/door/multiview/50/s1/fixed")
+    task          short task name ("door")
+    config_hash   hash of everything that determines the job's result (see suite.py)
+    git_commit    the mv_bench commit (null outside a git checkout); git_dirty: bool
+    versions      {package: version} of the pinned stack
+    hardware      {platform, cpu, cores, memory_gb, gpu}
+    wall_time_s   the job's wall time, seconds
+    created       ISO-8601 UTC time the record was written
+
+``eval`` records (one policy in one evaluation condition)::
+
+    policy        the policy's name: "bc_<train view>" for a suite's BC policies, or the
+                  name given to ``mv-bench eval``
+    policy_source the checkpoint path, or "module:function"
+    train_view    "multiview" | "fixed" | null (an outside policy)
+    train_yaw_range  [lo, hi] radians of the training base yaws ([0, 0] for fixed), or null
+    demos         training demo count, or null
+    seed          training seed, or null
+    eval_view     "multiview" | "fixed"
+    yaw_range     null, or [lo, hi] radians: the base-yaw range of an OOD sweep point
+    env_seed      the evaluation seed; episode k resets with seed episode_seeds(env_seed)[k]
+    episodes, successes, success_rate
+    episode_success [bool], episode_returns [float], episode_steps [int],
+    episode_base_yaw [float] (radians, the base yaw of each episode), mean_base_yaw
+    videos        {"success": path, "failure": path} relative to the results folder
+                  (either may be missing: no such episode)
+
+``train`` records: ``train_view``, ``demos``, ``seed``, ``checkpoint``, ``epochs``,
+``best_epochs``, ``valid_loss``, ``members``. ``collect`` records: ``view``, ``dataset``,
+``demos``, ``attempts``, ``failures``.
+"""
+from __future__ import annotations
+
+import datetime
+import glob
+import json
+import os
+import platform
+import subprocess
+import tempfile
+
+SCHEMA = "mv_bench.run_record/1"
+KINDS = ("collect", "train", "eval")
+#: the packages whose versions a record names
+VERSIONED = ("mv_bench", "robosuite", "mujoco", "robomimic", "torch", "torchvision", "numpy")
+
+
+class RecordError(Exception):
+    """A record file that is not a readable mv_bench run record (one-line message)."""
+
+
+def _git(*args) -> str | None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", *args], cwd=here, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def versions() -> dict:
+    """{package: installed version} of :data:`VERSIONED` (None when not installed)."""
+    from importlib import metadata
+
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name.replace("_", "-"))
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def hardware() -> dict:
+    """The machine: platform, CPU model, core count, memory (GiB) and GPU (or None)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    memory = None
+    try:
+        memory = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
+    except (ValueError, OSError, AttributeError):
+        pass
+    gpu = None
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = torch.cuda.get_device_name(0)
+    except ImportError:
+        pass
+    return {"platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count(), "memory_gb": memory, "gpu": gpu}
+
+
+_PROVENANCE = None
+
+
+def provenance() -> dict:
+    """The fields every record shares that describe where it was made (computed once per
+    process): git_commit, git_dirty, versions, hardware."""
+    global _PROVENANCE
+    if _PROVENANCE is None:
+        commit = _git("rev-parse", "HEAD")
+        status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+        _PROVENANCE = {"git_commit": commit, "git_dirty": bool(status), "versions": versions(), "hardware": hardware()}
+    return dict(_PROVENANCE)
+
+
+def make_record(kind: str, suite: str, job: str, task: str, config_hash: str, wall_time_s: float, **fields) -> dict:
+    """A record with the common fields filled in (see module docstring)."""
+    if kind not in KINDS:
+        raise ValueError(f"record kind {kind!r} is not one of {KINDS}")
+    record = {"schema": SCHEMA, "kind": kind, "suite": suite, "job": job, "task": task, "config_hash": config_hash}
+    record.update(fields)
+    record.update(provenance())
+    record["wall_time_s"] = float(wall_time_s)
+    record["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return record
+
+
+def record_path(runs_dir: str, suite: str, job: str) -> str:
+    """Where the record of ``job`` of ``suite`` lives: ``runs_dir/<suite>/<job>.json``."""
+    return os.path.join(runs_dir, suite, job + ".json")
+
+
+def write_record(path: str, record: dict) -> None:
+    """Write ``record`` to ``path`` atomically (never a half-written file)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_record(path: str) -> dict:
+    """One record; :class:`RecordError` if the file is not one."""
+    try:
+        with open(path) as f:
+            record = json.load(f)
+    except (OSError, ValueError) as err:
+        raise RecordError(f"{path}: not a readable run record ({err})") from None
+    if not isinstance(record, dict) or record.get("schema") != SCHEMA or record.get("kind") not in KINDS:
+        raise RecordError(f"{path}: not an mv_bench run record (schema {SCHEMA})")
+    return record
+
+
+def load_records(runs_dir: str, kind: str | None = None, suite: str | None = None) -> list:
+    """Every record under ``runs_dir`` (recursively; temporary files skipped), optionally
+    of one kind and one suite, sorted by path. A file that is not a record raises
+    :class:`RecordError`."""
+    records = []
+    for path in sorted(glob.glob(os.path.join(runs_dir, "**", "*.json"), recursive=True)):
+        if os.path.basename(path).startswith(".tmp-"):
+            continue
+        record = read_record(path)
+        if (kind is None or record["kind"] == kind) and (suite is None or record["suite"] == suite):
+            record["_path"] = path
+            records.append(record)
+    return records
+
+
+__all__ = ["SCHEMA", "KINDS", "RecordError", "versions", "hardware", "provenance", "make_record", "record_path",
+           "write_record", "read_record", "load_records"]

@@ -1,0 +1,337 @@
+"""``mv-bench run``: expand a suite into jobs and run them, locally or on Ray.
+
+    mv-bench run --suite configs/suites/quick.json [--resume] [--set KEY=VALUE] [--backend local|ray]
+                 [--address ADDR] [--cpus N] [--results results] [--work data/suites/<suite>]
+                 [--dry-run] [--no-report]
+
+Jobs run as soon as the jobs they depend on have finished, as many at once as their
+``cpus`` fit in the machine's cores (``--cpus``, default all):
+
+* **local** (default): each job is a fresh Python process (``python -m
+  mv_bench.benchmark.runner``), its output in ``<work>/logs/<job>.log``; it writes its
+  own record. A job process dies with the runner (Linux ``PR_SET_PDEATHSIG``).
+* **ray** (``pip install -e .[ray]``): each job is a Ray task with ``num_cpus`` = its
+  cores, in a worker process of its own (``max_calls=1``); the driver writes the records.
+  ``--address`` joins a running cluster (``ray start --head`` there); without it a local
+  Ray instance is started. On a cluster, ``--work`` must be a folder every node sees
+  (datasets and checkpoints pass between jobs through it) and mv_bench must be installed
+  on every node.
+
+A job whose record exists (same config hash) is finished and is never redone: ``--resume``
+continues a run that was stopped at any point (a half-collected dataset continues from
+its ``.parts``). Without ``--resume``, existing records of the suite are an error, so
+that a second run never mixes with or overwrites the first. A finished collect or train
+job is only run again when its dataset or checkpoint is gone and a job still to run
+needs it. A record made under other settings (another config hash) is an error: move it
+away or use another ``--results``.
+
+When the jobs are done the report is written (``mv-bench report``), the leaderboard is
+printed and a summary line closes the run. Exit code 0: every job finished; 1: some
+failed (their logs are named); 2: bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from mv_bench.benchmark import records
+from mv_bench.benchmark.jobs import Paths, execute
+from mv_bench.benchmark.suite import KINDS, Job, SuiteError, count_jobs, expand, load_suite
+
+PROG = "mv-bench run"
+BACKENDS = ("local", "ray")
+
+
+class RunError(Exception):
+    """A run that cannot start as asked (one-line message)."""
+
+
+# --------------------------------------------------------------------------------------
+# planning
+# --------------------------------------------------------------------------------------
+def plan(jobs: list, paths: Paths, resume: bool) -> tuple:
+    """(jobs to run, ids of finished jobs) for ``jobs`` given the records in
+    ``paths.runs``; see the module docstring for the rules."""
+    finished = set()
+    for job in jobs:
+        path = paths.record(job)
+        if not os.path.exists(path):
+            continue
+        record = records.read_record(path)
+        if record.get("config_hash") != job.config_hash:
+            raise RunError(f"{path} was made with other settings (config hash {record.get('config_hash')} != "
+                           f"{job.config_hash}); move it away or pass --results DIR")
+        finished.add(job.id)
+    if finished and not resume:
+        raise RunError(f"{os.path.join(paths.runs, paths.suite)} already holds {len(finished)} records of this suite; "
+                       f"pass --resume to finish that run (finished jobs are skipped) or --results DIR for a new one")
+    dependants = {job.id: [] for job in jobs}
+    for job in jobs:
+        for dep in job.deps:
+            dependants[dep].append(job)
+    needed = set()
+    for job in reversed(jobs):  # dependants come after their dependencies
+        if job.id not in finished:
+            needed.add(job.id)
+        elif any(d.id in needed for d in dependants[job.id]):
+            artifact = paths.artifact(job)
+            if artifact is not None and not os.path.exists(artifact):
+                needed.add(job.id)
+    todo = [job for job in jobs if job.id in needed]
+    return todo, finished - needed
+
+
+# --------------------------------------------------------------------------------------
+# backends: submit(job) -> concurrent.futures.Future of the job's record path
+# --------------------------------------------------------------------------------------
+def _die_with_parent() -> None:
+    """preexec_fn: ask Linux to SIGKILL this child when the runner dies."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class LocalBackend:
+    """Each job in a fresh Python process; the process writes its record."""
+
+    name = "local"
+
+    def __init__(self, paths: Paths, resume: bool, cpus: int):
+        self.paths, self.resume, self.cpus = paths, resume, cpus
+        self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, cpus))
+        self.procs = set()
+        self.lock = threading.Lock()
+
+    def log_path(self, job: Job) -> str:
+        return os.path.join(self.paths.work, "logs", job.id.replace("/", "_") + ".log")
+
+    def _run(self, job: Job) -> str:
+        log = self.log_path(job)
+        os.makedirs(os.path.dirname(log), exist_ok=True)
+        cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
+               "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
+        env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus))
+        with open(log, "w") as out:
+            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                    preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+            with self.lock:
+                self.procs.add(proc)
+            rc = proc.wait()
+            with self.lock:
+                self.procs.discard(proc)
+        if rc != 0:
+            raise RuntimeError(f"{job.id} failed (exit {rc}); see {log}: {_last_line(log)}")
+        return self.paths.record(job)
+
+    def submit(self, job: Job) -> concurrent.futures.Future:
+        return self.pool.submit(self._run, job)
+
+    def shutdown(self) -> None:
+        with self.lock:
+            for proc in self.procs:
+                proc.kill()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _last_line(path: str) -> str:
+    try:
+        with open(path, errors="replace") as f:
+            lines = [line.strip() for line in f if line.strip()]
+    except OSError:
+        return ""
+    return lines[-1][:300] if lines else ""
+
+
+def _ray_job(job_dict: dict, paths_dict: dict, resume: bool) -> dict:
+    """A Ray task: run one job, its output in the job's log file; return its record."""
+    paths = Paths(**paths_dict)
+    job = Job.from_dict(job_dict)
+    log = os.path.join(paths.work, "logs", job.id.replace("/", "_") + ".log")
+    os.makedirs(os.path.dirname(log), exist_ok=True)
+    with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        import mv_bench  # noqa: F401  (registers the tasks in this worker)
+
+        return execute(job, paths, resume=resume, progress=True)
+
+
+class RayBackend:
+    """Each job a Ray task (``num_cpus`` = the job's cores) in a worker process of its
+    own; the driver writes the records it returns."""
+
+    name = "ray"
+
+    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int):
+        try:
+            import ray
+        except ImportError:
+            raise RunError("--backend ray needs Ray: pip install -e .[ray]") from None
+        self.ray, self.paths, self.resume = ray, paths, resume
+        self.started = not ray.is_initialized()
+        if self.started:
+            kwargs = {"address": address} if address else {"num_cpus": cpus, "include_dashboard": False}
+            ray.init(log_to_driver=False, configure_logging=False, **kwargs)
+        self.remote = ray.remote(max_calls=1)(_ray_job)
+
+    def submit(self, job: Job) -> concurrent.futures.Future:
+        ref = self.remote.options(num_cpus=job.cpus).remote(job.to_dict(), self.paths.to_dict(), self.resume)
+        done = concurrent.futures.Future()
+
+        def finish(source):
+            try:
+                record = source.result()
+                path = self.paths.record(job)
+                records.write_record(path, record)
+                done.set_result(path)
+            except Exception as err:  # noqa: BLE001  (passed on to the scheduler)
+                done.set_exception(RuntimeError(f"{job.id} failed on Ray: {str(err).strip().splitlines()[-1]}"))
+
+        ref.future().add_done_callback(finish)
+        return done
+
+    def shutdown(self) -> None:
+        if self.started:
+            self.ray.shutdown()
+
+
+# --------------------------------------------------------------------------------------
+# scheduling
+# --------------------------------------------------------------------------------------
+def schedule(todo: list, finished: set, backend, cpus: int, progress: bool = True) -> dict:
+    """Run ``todo`` on ``backend``: a job starts when its dependencies are finished and
+    its cores fit in ``cpus`` (a job wider than ``cpus`` runs alone). Returns {"done":
+    [ids], "failed": {id: message}, "skipped": [ids whose dependency failed]}."""
+    from tqdm import tqdm
+
+    done, failed, skipped = set(finished), {}, []
+    bars = {}
+    for i, kind in enumerate(KINDS):
+        total = sum(j.kind == kind for j in todo)
+        if total:
+            bars[kind] = tqdm(total=total, desc=f"{kind:8s}", position=len(bars), disable=not progress, leave=True)
+    waiting, running, free = list(todo), {}, cpus
+    try:
+        while waiting or running:
+            for job in list(waiting):
+                if any(dep in failed or dep in skipped for dep in job.deps):
+                    waiting.remove(job)
+                    skipped.append(job.id)
+                    bars[job.kind].update(1)
+                    continue
+                if all(dep in done for dep in job.deps) and (job.cpus <= free or not running):
+                    waiting.remove(job)
+                    running[backend.submit(job)] = job
+                    free -= job.cpus
+            if not running:
+                if waiting:
+                    raise RuntimeError(f"jobs wait on jobs that are not in this run: {[j.id for j in waiting]}")
+                continue
+            finished_now, _ = concurrent.futures.wait(list(running), return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in finished_now:
+                job = running.pop(future)
+                free += job.cpus
+                try:
+                    future.result()
+                    done.add(job.id)
+                except Exception as err:  # noqa: BLE001  (a failed job does not stop the others)
+                    failed[job.id] = str(err)
+                    tqdm.write(f"{PROG}: {err}", file=sys.stderr)
+                bars[job.kind].update(1)
+                bars[job.kind].set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
+    finally:
+        for bar in bars.values():
+            bar.close()
+    return {"done": sorted(done - set(finished)), "failed": failed, "skipped": skipped}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--suite", required=True, help="suite file (configs/suites/quick.json)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a suite key, e.g. --set train.init=conv1.npy (repeatable)")
+    parser.add_argument("--resume", action="store_true", help="finish an earlier run: skip the jobs with records")
+    parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run (default local)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: start one)")
+    parser.add_argument("--cpus", type=int, default=None, help="cores to use (default: all of this machine's)")
+    parser.add_argument("--results", default="results", help="results folder: records in RESULTS/runs (results)")
+    parser.add_argument("--work", default=None, help="datasets, checkpoints and logs (default data/suites/<suite>)")
+    parser.add_argument("--dry-run", action="store_true", help="print the jobs and what would run, run nothing")
+    parser.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input."""
+    start = time.perf_counter()
+    try:
+        suite = load_suite(args.suite, args.set)
+        cpus = args.cpus or os.cpu_count() or 1
+        if cpus < 1:
+            raise RunError("--cpus must be at least 1")
+        if args.address and args.backend != "ray":
+            raise RunError("--address needs --backend ray")
+        paths = Paths(suite=suite.name, work=os.path.abspath(args.work or os.path.join("data", "suites", suite.name)),
+                      results=os.path.abspath(args.results))
+        jobs = expand(suite)
+        todo, finished = plan(jobs, paths, args.resume)
+    except (SuiteError, RunError, records.RecordError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    counts = count_jobs(jobs)
+    print(f"{PROG}: suite {suite.name}: " + ", ".join(f"{n} {k}" for k, n in counts.items())
+          + f" jobs; {len(finished)} finished, {len(todo)} to run on {args.backend} ({cpus} cores)")
+    if args.dry_run:
+        for job in todo:
+            print(f"  {job.id}  ({job.cpus} core{'s' if job.cpus > 1 else ''})")
+        return 0
+    try:
+        backend = LocalBackend(paths, args.resume, cpus) if args.backend == "local" else \
+            RayBackend(paths, args.resume, args.address, cpus)
+    except RunError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        outcome = schedule(todo, finished, backend, cpus, progress=not args.quiet)
+    finally:
+        backend.shutdown()
+    if not args.no_report:
+        from mv_bench.benchmark.report import write_report
+
+        report = write_report(paths.runs, paths.results, suite=suite.name)
+        print(report["leaderboard_md"])
+    elapsed = time.perf_counter() - start
+    print(f"{PROG}: suite {suite.name}: {len(outcome['done'])} jobs run, {len(finished)} skipped (finished before), "
+          f"{len(outcome['failed'])} failed, {len(outcome['skipped'])} not run (a dependency failed) in "
+          f"{elapsed / 60:.1f} min; records in {os.path.join(paths.runs, suite.name)}"
+          + ("" if args.no_report else f"; report {os.path.join(paths.results, 'index.html')}"))
+    for job_id, message in outcome["failed"].items():
+        print(f"{PROG}: failed: {message}", file=sys.stderr)
+    return 1 if outcome["failed"] or outcome["skipped"] else 0
+
+
+def _job_main(argv=None) -> int:
+    """The local backend's job process: run one job and write its record."""
+    parser = argparse.ArgumentParser(prog="python -m mv_bench.benchmark.runner")
+    parser.add_argument("--job", required=True)
+    parser.add_argument("--paths", required=True)
+    parser.add_argument("--resume-job", action="store_true")
+    args = parser.parse_args(argv)
+    import mv_bench  # noqa: F401
+
+    job, paths = Job.from_dict(json.loads(args.job)), Paths(**json.loads(args.paths))
+    record = execute(job, paths, resume=args.resume_job, progress=True)
+    records.write_record(paths.record(job), record)
+    print(f"{job.id}: record {paths.record(job)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_job_main())

@@ -1,0 +1,264 @@
+"""Benchmark suites: one JSON file says what to collect, train and evaluate.
+
+A suite file (``configs/suites/quick.json``) names only what differs from
+:data:`DEFAULTS`; a key that :data:`DEFAULTS` does not have is an error. Its fields::
+
+    name          the suite's name: records go to <results>/runs/<name>/
+    description   free text
+    tasks         short task names ("door", ...)
+    views         the views datasets are collected and policies trained in; every policy
+                  is evaluated in every view of this list (pi_m / pi_f in T_m / T_f)
+    demo_counts   training set sizes (demos); a dataset holds max(demo_counts) demos
+    seeds         training seeds (each fixes shuffles and initialisation)
+    collect       {seed, dart_sigma, workers}: expert collection (mv_bench.data.collect)
+    train         {config, ensemble, patience, init, overrides}: ``config`` is a robomimic
+                  BC config JSON, relative to the suite file; ``overrides`` a nested dict
+                  merged into it (e.g. {"train": {"num_epochs": 40}})
+    eval          {episodes, env_seed, workers, videos}: every policy sees the same
+                  ``episodes`` initial conditions, reset seeds episode_seeds(env_seed)
+    ood           null, or {demos, yaw_ranges, episodes, train_views}: the policies trained
+                  on ``demos`` demos are evaluated in the multiview task with base yaws drawn
+                  from each [lo, hi] of ``yaw_ranges`` (radians)
+
+:func:`expand` turns a suite into :class:`Job` s (collect -> train -> eval) with their
+dependencies. Each job's ``config_hash`` hashes everything that determines its result:
+its own parameters, the hashes of the jobs it depends on and, for training, the content
+of the robomimic config; so a record made under other settings is never taken for done.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import os
+
+from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, STACK_YAW_BOUNDS
+
+#: every suite key and its default
+DEFAULTS = {
+    "name": None,
+    "description": "",
+    "tasks": ["door"],
+    "views": ["multiview", "fixed"],
+    "demo_counts": [200],
+    "seeds": [1],
+    "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
+    "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {}},
+    "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "videos": True},
+    "ood": None,
+}
+OOD_DEFAULTS = {"demos": 200, "yaw_ranges": [], "episodes": 50, "train_views": ["multiview", "fixed"]}
+KINDS = ("collect", "train", "eval")
+
+
+class SuiteError(Exception):
+    """A suite file that cannot be run as written (one-line message)."""
+
+
+@dataclasses.dataclass
+class Job:
+    """One unit of work. ``id`` is unique in the suite and names its record
+    (``<runs>/<suite>/<id>.json``); ``params`` are what the executor needs; ``deps`` the
+    ids of the jobs whose outputs it reads; ``cpus`` the cores it occupies."""
+
+    id: str
+    kind: str
+    task: str
+    params: dict
+    deps: list
+    cpus: int = 1
+    config_hash: str = ""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Job":
+        return cls(**d)
+
+
+@dataclasses.dataclass
+class Suite:
+    """A loaded suite: ``spec`` is the merged dict (defaults filled in), ``path`` its file."""
+
+    spec: dict
+    path: str
+
+    @property
+    def name(self) -> str:
+        return self.spec["name"]
+
+    def train_config_path(self) -> str:
+        return os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(self.path)), self.spec["train"]["config"]))
+
+
+def _merge(defaults: dict, given: dict, where: str = "") -> dict:
+    out = copy.deepcopy(defaults)
+    for key, value in given.items():
+        name = f"{where}.{key}" if where else key
+        if key not in defaults:
+            raise SuiteError(f"suite key {name!r} does not exist (known: {', '.join(sorted(defaults))})")
+        if key == "ood" and value is not None:
+            if not isinstance(value, dict):
+                raise SuiteError("suite key 'ood' must be an object or null")
+            out[key] = _merge(OOD_DEFAULTS, value, "ood")
+        elif isinstance(defaults[key], dict) and key != "overrides":
+            if not isinstance(value, dict):
+                raise SuiteError(f"suite key {name!r} must be an object")
+            out[key] = _merge(defaults[key], value, name)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def parse_override(text: str) -> tuple:
+    """``"train.init=/w/conv1.npy"`` -> (["train", "init"], "/w/conv1.npy"); the value is
+    read as JSON when it parses (numbers, lists, null), else taken as a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise SuiteError(f"--set {text!r}: expected KEY=VALUE, e.g. eval.episodes=20")
+    try:
+        value = json.loads(value)
+    except ValueError:
+        pass
+    return key.split("."), value
+
+
+def _apply_override(given: dict, keys: list, value) -> None:
+    node = given
+    for key in keys[:-1]:
+        node = node.setdefault(key, {})
+        if not isinstance(node, dict):
+            raise SuiteError(f"--set {'.'.join(keys)}: {key!r} is not an object")
+    node[keys[-1]] = value
+
+
+def load_suite(path: str, overrides=()) -> Suite:
+    """Read and check a suite file, with ``overrides`` (``KEY=VALUE`` strings, dotted
+    keys) applied on top; :class:`SuiteError` on any problem."""
+    from mv_bench.tasks import VIEWS, UnknownTaskError, env_name
+
+    if not os.path.isfile(path):
+        raise SuiteError(f"suite file {path} does not exist")
+    try:
+        with open(path) as f:
+            given = json.load(f)
+    except ValueError as err:
+        raise SuiteError(f"suite file {path} is not valid JSON ({err})") from None
+    if not isinstance(given, dict):
+        raise SuiteError(f"suite file {path} must hold a JSON object")
+    for text in overrides:
+        _apply_override(given, *parse_override(text))
+    spec = _merge(DEFAULTS, given)
+    if not spec["name"] or not isinstance(spec["name"], str) or "/" in spec["name"]:
+        raise SuiteError(f"{path}: the suite needs a 'name' (a string without '/')")
+    for task in spec["tasks"]:
+        try:
+            env_name(task)
+        except UnknownTaskError as err:
+            raise SuiteError(f"{path}: {err}") from None
+    for view in spec["views"]:
+        if view not in VIEWS:
+            raise SuiteError(f"{path}: unknown view {view!r} (views: {', '.join(VIEWS)})")
+    _positive_ints(path, "demo_counts", spec["demo_counts"])
+    _positive_ints(path, "eval.episodes", [spec["eval"]["episodes"]])
+    if not spec["seeds"] or not all(isinstance(s, int) for s in spec["seeds"]):
+        raise SuiteError(f"{path}: 'seeds' must be a non-empty list of integers")
+    if spec["eval"]["env_seed"] == spec["collect"]["seed"]:
+        raise SuiteError(f"{path}: eval.env_seed equals collect.seed: policies would be scored on training scenes")
+    ood = spec["ood"]
+    if ood is not None:
+        _positive_ints(path, "ood.demos", [ood["demos"]])
+        if ood["demos"] not in spec["demo_counts"]:
+            raise SuiteError(f"{path}: ood.demos ({ood['demos']}) must be one of demo_counts")
+        for lo_hi in ood["yaw_ranges"]:
+            if not (isinstance(lo_hi, list) and len(lo_hi) == 2 and lo_hi[0] <= lo_hi[1]):
+                raise SuiteError(f"{path}: ood.yaw_ranges entries must be [lo, hi] with lo <= hi, got {lo_hi!r}")
+        for view in ood["train_views"]:
+            if view not in spec["views"]:
+                raise SuiteError(f"{path}: ood.train_views has {view!r}, which is not in views")
+    suite = Suite(spec=spec, path=path)
+    if not os.path.isfile(suite.train_config_path()):
+        raise SuiteError(f"{path}: train.config {suite.train_config_path()} does not exist")
+    return suite
+
+
+def _positive_ints(path, key, values) -> None:
+    if not values or not all(isinstance(v, int) and v > 0 for v in values):
+        raise SuiteError(f"{path}: {key!r} must hold positive integers")
+
+
+def _hash(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def train_yaw_range(task: str, view: str) -> list:
+    """The base yaws (radians) a task's ``view`` dataset is collected in: the multiview
+    arc (Stack's own wider one), or the single nominal yaw 0 of the fixed view."""
+    if view == "fixed":
+        return [0.0, 0.0]
+    return list(STACK_YAW_BOUNDS if task == "stack" else MULTIVIEW_YAW_BOUNDS)
+
+
+def expand(suite: Suite) -> list:
+    """The suite's jobs in dependency order: collect per (task, view), train per (task,
+    view, demos, seed), eval per trained policy and evaluation condition."""
+    spec = suite.spec
+    with open(suite.train_config_path()) as f:
+        train_config = json.load(f)
+    jobs = []
+    for task in spec["tasks"]:
+        for view in spec["views"]:
+            collect = spec["collect"]
+            episodes = max(spec["demo_counts"])
+            params = {"view": view, "episodes": episodes, "counts": sorted(set(spec["demo_counts"])),
+                      "seed": collect["seed"], "dart_sigma": collect["dart_sigma"], "workers": collect["workers"]}
+            cjob = Job(id=f"collect/{task}/{view}", kind="collect", task=task, params=params, deps=[],
+                       cpus=max(1, collect["workers"]))
+            cjob.config_hash = _hash({"kind": "collect", "task": task, **{k: v for k, v in params.items() if k != "workers"}})
+            jobs.append(cjob)
+            for demos in spec["demo_counts"]:
+                for seed in spec["seeds"]:
+                    train = spec["train"]
+                    tparams = {"view": view, "demos": demos, "seed": seed, "ensemble": train["ensemble"],
+                               "patience": train["patience"], "init": train["init"], "overrides": train["overrides"],
+                               "config": suite.train_config_path()}
+                    tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
+                               params=tparams, deps=[cjob.id], cpus=1)
+                    tjob.config_hash = _hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
+                                              **{k: v for k, v in tparams.items() if k != "config"}})
+                    jobs.append(tjob)
+                    jobs += _eval_jobs(spec, task, view, demos, seed, tjob)
+    return jobs
+
+
+def _eval_jobs(spec, task, train_view, demos, seed, tjob) -> list:
+    ev = spec["eval"]
+    conditions = [(view, None) for view in spec["views"]]
+    ood = spec["ood"]
+    if ood is not None and demos == ood["demos"] and train_view in ood["train_views"]:
+        conditions += [("multiview", [float(lo), float(hi)]) for lo, hi in ood["yaw_ranges"]]
+    jobs = []
+    for eval_view, yaw_range in conditions:
+        episodes = ev["episodes"] if yaw_range is None else ood["episodes"]
+        name = eval_view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
+        params = {"train_view": train_view, "demos": demos, "seed": seed, "eval_view": eval_view,
+                  "yaw_range": yaw_range, "episodes": episodes, "env_seed": ev["env_seed"],
+                  "workers": ev["workers"], "videos": ev["videos"], "policy": f"bc_{train_view}",
+                  "train_yaw_range": train_yaw_range(task, train_view)}
+        job = Job(id=f"eval/{task}/{train_view}/{demos}demos/seed{seed}/{name}", kind="eval", task=task,
+                  params=params, deps=[tjob.id], cpus=max(1, ev["workers"]))
+        job.config_hash = _hash({"kind": "eval", "dep": tjob.config_hash,
+                                 **{k: v for k, v in params.items() if k not in ("workers", "videos")}})
+        jobs.append(job)
+    return jobs
+
+
+def count_jobs(jobs) -> dict:
+    """{kind: number of jobs}."""
+    return {kind: sum(j.kind == kind for j in jobs) for kind in KINDS}
+
+
+__all__ = ["DEFAULTS", "OOD_DEFAULTS", "SuiteError", "Job", "Suite", "load_suite", "parse_override", "expand", "count_jobs",
+           "train_yaw_range"]

@@ -1,0 +1,157 @@
+"""Suites, their expansion into jobs, run records and the runner's plan (no simulation)."""
+import json
+import os
+
+import pytest
+
+from mv_bench.benchmark import records
+from mv_bench.benchmark.jobs import Paths
+from mv_bench.benchmark.runner import RunError, plan
+from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SUITES = os.path.join(ROOT, "configs", "suites")
+
+
+def suite_file(tmp_path, **fields):
+    spec = {"name": "t", "train": {"config": os.path.join(ROOT, "configs", "bc_quick.json")}}
+    spec.update(fields)
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps(spec))
+    return str(path)
+
+
+def test_paper_suite_is_the_papers_grid():
+    suite = load_suite(os.path.join(SUITES, "paper.json"))
+    jobs = expand(suite)
+    # 5 tasks x 2 views datasets; x 8 demo counts x 5 seeds policies; each evaluated in
+    # both views, and the 200-demo ones in 12 yaw ranges
+    assert count_jobs(jobs) == {"collect": 10, "train": 400, "eval": 400 * 2 + 5 * 2 * 5 * 12}
+    assert len({j.id for j in jobs}) == len(jobs)
+    evals = [j for j in jobs if j.kind == "eval"]
+    assert {j.params["env_seed"] for j in evals} == {100}
+    assert {j.params["episodes"] for j in evals} == {50}
+    ood = [j for j in evals if j.params["yaw_range"] is not None]
+    assert {j.params["demos"] for j in ood} == {200}
+    ranges = sorted({tuple(j.params["yaw_range"]) for j in ood})
+    assert len(ranges) == 12 and ranges[0] == (-0.8, -0.7) and ranges[-1] == (0.3, 0.4)
+    assert all(j.params["eval_view"] == "multiview" for j in ood)
+    collects = [j for j in jobs if j.kind == "collect"]
+    assert {j.params["episodes"] for j in collects} == {200}
+    assert collects[0].params["counts"] == list(range(25, 201, 25))
+    # pi_m and pi_f each in T_m and T_f
+    door = {(j.params["train_view"], j.params["eval_view"]) for j in evals if j.task == "door" and j.params["yaw_range"] is None}
+    assert door == {("multiview", "multiview"), ("multiview", "fixed"), ("fixed", "multiview"), ("fixed", "fixed")}
+
+
+def test_jobs_come_after_their_dependencies():
+    for name in ("paper", "quick", "smoke"):
+        seen = set()
+        for job in expand(load_suite(os.path.join(SUITES, f"{name}.json"))):
+            assert all(dep in seen for dep in job.deps), job.id
+            seen.add(job.id)
+
+
+def test_config_hash_follows_what_determines_a_result(tmp_path):
+    base = {j.id: j.config_hash for j in expand(load_suite(suite_file(tmp_path, demo_counts=[10])))}
+    more_epochs = {j.id: j.config_hash for j in expand(load_suite(
+        suite_file(tmp_path, demo_counts=[10]), ["train.overrides={\"train\": {\"num_epochs\": 2}}"]))}
+    for job_id in base:
+        if job_id.startswith("collect/"):
+            assert base[job_id] == more_epochs[job_id]  # collection does not depend on training
+        else:
+            assert base[job_id] != more_epochs[job_id], job_id  # training and everything after it does
+    # the number of evaluation workers does not change a result
+    workers = {j.id: j.config_hash for j in expand(load_suite(suite_file(tmp_path, demo_counts=[10]), ["eval.workers=2"]))}
+    assert workers == base
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"bogus": 1}, "suite key 'bogus' does not exist"),
+    ({"eval": {"episode": 3}}, "suite key 'eval.episode' does not exist"),
+    ({"tasks": ["dor"]}, "unknown task 'dor'"),
+    ({"views": ["side"]}, "unknown view 'side'"),
+    ({"demo_counts": [0]}, "'demo_counts' must hold positive integers"),
+    ({"eval": {"env_seed": 0}}, "policies would be scored on training scenes"),
+    ({"ood": {"demos": 7}}, "ood.demos (7) must be one of demo_counts"),
+    ({"ood": {"demos": 200, "yaw_ranges": [[0.2, 0.1]]}}, "lo <= hi"),
+    ({"train": {"config": "nope.json"}}, "does not exist"),
+])
+def test_bad_suites_are_one_line_errors(tmp_path, fields, message):
+    with pytest.raises(SuiteError, match=None) as err:
+        load_suite(suite_file(tmp_path, **fields))
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bad_suite_files(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(SuiteError, match="not valid JSON"):
+        load_suite(str(bad))
+    with pytest.raises(SuiteError, match="does not exist"):
+        load_suite(str(tmp_path / "missing.json"))
+    with pytest.raises(SuiteError, match="expected KEY=VALUE"):
+        load_suite(suite_file(tmp_path), ["eval.episodes"])
+
+
+def fake_record(paths, job):
+    record = records.make_record(job.kind, paths.suite, job.id, job.task, job.config_hash, 1.0)
+    records.write_record(paths.record(job), record)
+
+
+def test_plan_skips_finished_jobs_and_redoes_missing_artifacts(tmp_path):
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"])))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    todo, finished = plan(jobs, paths, resume=False)
+    assert [j.id for j in todo] == [j.id for j in jobs] and not finished
+
+    collect, train, evals = jobs[0], jobs[1], jobs[2:]
+    for job in (collect, train):
+        fake_record(paths, job)
+    with pytest.raises(RunError, match="pass --resume"):
+        plan(jobs, paths, resume=False)
+    # the checkpoint is gone and evaluations still need it: train again; the dataset too
+    todo, finished = plan(jobs, paths, resume=True)
+    assert [j.id for j in todo] == [j.id for j in jobs] and not finished
+    # with both artifacts there, only the evaluations run
+    for artifact in (paths.artifact(collect), paths.artifact(train)):
+        os.makedirs(os.path.dirname(artifact), exist_ok=True)
+        open(artifact, "w").close()
+    todo, finished = plan(jobs, paths, resume=True)
+    assert [j.id for j in todo] == [j.id for j in evals] and finished == {collect.id, train.id}
+    # once everything is evaluated, nothing runs, whether or not the artifacts exist
+    for job in evals:
+        fake_record(paths, job)
+    os.remove(paths.artifact(train))
+    todo, finished = plan(jobs, paths, resume=True)
+    assert todo == [] and finished == {j.id for j in jobs}
+
+
+def test_plan_refuses_records_made_under_other_settings(tmp_path):
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"])))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    stale = jobs[0]
+    record = records.make_record("collect", "t", stale.id, stale.task, "0" * 16, 1.0)
+    records.write_record(paths.record(stale), record)
+    with pytest.raises(RunError, match="made with other settings"):
+        plan(jobs, paths, resume=True)
+
+
+def test_records_are_written_atomically_and_checked(tmp_path):
+    path = str(tmp_path / "runs" / "s" / "eval" / "x.json")
+    record = records.make_record("eval", "s", "eval/x", "door", "abc", 2.5, successes=3)
+    records.write_record(path, record)
+    assert os.listdir(os.path.dirname(path)) == ["x.json"]  # no temporary file left
+    back = records.read_record(path)
+    assert back["successes"] == 3 and back["schema"] == records.SCHEMA and back["hardware"]["cores"] >= 1
+    assert set(records.VERSIONED) <= set(back["versions"])
+    foreign = tmp_path / "runs" / "s" / "foreign.json"
+    foreign.write_text(json.dumps({"hello": 1}))
+    with pytest.raises(records.RecordError, match="not an mv_bench run record"):
+        records.load_records(str(tmp_path / "runs"))
+    foreign.write_text("{")
+    with pytest.raises(records.RecordError, match="not a readable run record"):
+        records.load_records(str(tmp_path / "runs"))
+    foreign.unlink()
+    assert [r["job"] for r in records.load_records(str(tmp_path / "runs"), kind="eval")] == ["eval/x"]
+    assert records.load_records(str(tmp_path / "runs"), kind="train") == []
