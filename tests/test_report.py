@@ -1,0 +1,253 @@
+"""mv-bench report on synthetic eval records (made-up test numbers, not benchmark results)."""
+import argparse
+import csv
+import html.parser
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mv_bench.benchmark import page_check, records, report
+from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
+
+SUITE = "testsuite"
+OUTSIDE_NAME = "ext<b>&co"  # an outside policy whose name must be escaped in the page
+
+
+def _gif(path, colour):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    frames = [Image.new("RGB", (32, 24), colour), Image.new("RGB", (32, 24), (255, 255, 255))]
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=200, loop=0)
+
+
+def _eval(runs, out, job, task, successes, episodes=10, suite=SUITE, videos=True, **fields):
+    """Write one eval record (and its two GIFs under out/videos when ``videos``)."""
+    fields.setdefault("eval_view", "multiview")
+    fields.setdefault("yaw_range", None)
+    rec_videos = {}
+    if videos:
+        stem = os.path.join("videos", suite, job.replace("/", "_"))
+        rec_videos = {"success": stem + "_success.gif", "failure": stem + "_failure.gif"}
+        _gif(os.path.join(out, rec_videos["success"]), (40, 160, 60))
+        _gif(os.path.join(out, rec_videos["failure"]), (200, 40, 40))
+    success = [k < successes for k in range(episodes)]
+    record = records.make_record(
+        "eval", suite, job, task, "test", 1.0, policy_source="test", env_seed=100, episodes=episodes,
+        successes=successes, success_rate=successes / episodes, episode_success=success,
+        episode_returns=[0.0] * episodes, episode_steps=[10] * episodes, episode_base_yaw=[0.0] * episodes,
+        mean_base_yaw=0.0, videos=rec_videos, **fields)
+    records.write_record(records.record_path(runs, suite, job), record)
+
+
+def _bc(view):
+    return {"policy": f"bc_{view}", "train_view": view,
+            "train_yaw_range": list(MULTIVIEW_YAW_BOUNDS) if view == "multiview" else [0.0, 0.0]}
+
+
+#: π_m in T_m with 50 demos: per-seed rates 0.6, 0.8, 1.0 -> mean 0.8, sample std 0.2, 2σ 0.4
+KNOWN = {1: 6, 2: 8, 3: 10}
+#: π_m OOD with 50 demos: (lo, hi) -> {seed: successes of 10}; per-range means 0.3, 0.9, 0.5 over widths
+#: 0.2, 0.8, 0.1 -> (0.2*0.3 + 0.8*0.9 + 0.1*0.5) / 1.1 = 0.83 / 1.1
+OOD_M = {(-0.8, -0.6): {1: 2, 2: 4}, (-0.6, 0.2): {1: 10, 2: 8}, (0.2, 0.3): {1: 5}}
+OOD_F = {(-0.8, -0.6): {1: 0, 2: 0}, (-0.6, 0.2): {1: 3, 2: 5}, (0.2, 0.3): {1: 1}}
+
+
+def _make_runs(root):
+    runs, out = str(root / "runs"), str(root / "out")
+    for view in ("multiview", "fixed"):
+        for demos in (25, 50):
+            for seed in (1, 2, 3):
+                for eval_view in ("multiview", "fixed"):
+                    if (view, demos, eval_view) == ("multiview", 50, "multiview"):
+                        n = KNOWN[seed]
+                    else:
+                        n = (seed + demos // 25 + (view == "fixed") * 3 + (eval_view == "fixed")) % 11
+                    _eval(runs, out, f"eval/door/{view}/{demos}demos/seed{seed}/{eval_view}", "door", n,
+                          demos=demos, seed=seed, eval_view=eval_view, **_bc(view))
+    for view, table in (("multiview", OOD_M), ("fixed", OOD_F)):
+        for (lo, hi), seeds in table.items():
+            for seed, n in seeds.items():
+                _eval(runs, out, f"eval/door/{view}/50demos/seed{seed}/yaw{lo:+.2f}_{hi:+.2f}", "door", n,
+                      demos=50, seed=seed, yaw_range=[lo, hi], videos=False, **_bc(view))
+    for view in ("multiview", "fixed"):  # one demo count, one seed
+        _eval(runs, out, f"eval/stack/{view}/25demos/seed1/multiview", "stack", 4 if view == "multiview" else 2,
+              demos=25, seed=1, videos=False, **_bc(view))
+    _eval(runs, out, "eval/door/ext", "door", 7, suite="outside", policy=OUTSIDE_NAME, train_view=None,
+          train_yaw_range=None, demos=None, seed=None)
+    feat = os.path.join(out, "features", "door_ssam")
+    os.makedirs(feat)
+    Image.new("RGB", (60, 40), (30, 90, 200)).save(os.path.join(feat, "features.png"))
+    with open(os.path.join(feat, "summary.json"), "w") as f:
+        json.dump({"spread": 1.0}, f)
+    with open(os.path.join(feat, "summary.md"), "w") as f:
+        f.write("# SSAM spread\n\nTest numbers.\n\n| Policy | Spread (px) |\n|---|---:|\n| pi_m | 1.5 |\n"
+                "| pi_f <x> | 4.25 |\n")
+    return runs, out
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    runs, out = _make_runs(tmp_path_factory.mktemp("report"))
+    return runs, out, report.write_report(runs, out)
+
+
+def _row(rows, **match):
+    found = [w for w in rows if all(w[k] == v for k, v in match.items())]
+    assert len(found) == 1, (match, found)
+    return found[0]
+
+
+def test_leaderboard_mean_and_two_sigma(made):
+    runs, out, result = made
+    row = _row(result["leaderboard"], task="door", policy="bc_multiview", eval_view="multiview", demos=50)
+    assert row["success_mean"] == pytest.approx(0.8)
+    assert row["success_2sigma"] == pytest.approx(0.4)
+    assert (row["seeds"], row["episodes"], row["successes"]) == (3, 30, 24)
+    single = _row(result["leaderboard"], task="stack", policy="bc_fixed")
+    assert single["seeds"] == 1 and single["success_2sigma"] is None and single["success_mean"] == pytest.approx(0.2)
+    # OOD records stay out of the leaderboard: door has 2 policies x 2 demos x 2 views, plus the outside one
+    assert len([w for w in result["leaderboard"] if w["task"] == "door"]) == 9
+    order = [(w["demos"], w["policy"], w["eval_view"]) for w in result["leaderboard"] if w["task"] == "door"]
+    assert order[:4] == [(25, "bc_multiview", "multiview"), (25, "bc_multiview", "fixed"),
+                         (25, "bc_fixed", "multiview"), (25, "bc_fixed", "fixed")]
+    assert order[-1] == (None, OUTSIDE_NAME, "multiview")
+
+
+def test_csv_parses_back(made):
+    runs, out, result = made
+    with open(result["leaderboard_csv"], newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(result["leaderboard"])
+    row = [w for w in rows if (w["task"], w["policy"], w["eval_view"], w["demos"]) ==
+           ("door", "bc_multiview", "multiview", "50")][0]
+    assert float(row["success_mean"]) == pytest.approx(0.8)
+    assert float(row["success_2sigma"]) == pytest.approx(0.4)
+    assert row["seeds"] == "3" and row["label"] == "π_m"
+    outside = [w for w in rows if w["policy"] == OUTSIDE_NAME][0]
+    assert outside["demos"] == "" and outside["train_view"] == "" and outside["success_2sigma"] == ""
+
+
+def test_markdown_names_and_provenance(made):
+    runs, out, result = made
+    text = result["leaderboard_md"]
+    with open(os.path.join(out, "leaderboard.md"), encoding="utf-8") as f:
+        assert f.read() == text
+    hw = records.provenance()["hardware"]
+    header = text.splitlines()[2]
+    assert "outside" in header and SUITE in header and hw["cpu"] in header
+    assert records.make_record("eval", "x", "j", "t", "h", 0)["created"][:10] in header
+    assert "| testsuite | door | π_m | 50 | T_m | 0.80 | 0.40 | 3 | 30 |" in text
+    assert "| testsuite | stack | π_f | 25 | T_m | 0.20 | n/a (1 seed) | 1 | 10 |" in text
+    assert "| outside | door | ext\\<b\\>&co | — | T_m | 0.70 | n/a (1 seed) | 1 | 10 |" in text
+    assert "## View robustness" in text
+
+
+def test_robustness_is_width_weighted(made):
+    runs, out, result = made
+    robust = _row(result["robustness"], policy="bc_multiview")
+    assert robust["robustness"] == pytest.approx(0.83 / 1.1)  # not the plain mean of ranges, 1.7 / 3
+    assert robust["ranges"] == 3 and robust["width_rad"] == pytest.approx(1.1) and robust["seeds"] == 2
+    fixed = _row(result["robustness"], policy="bc_fixed")
+    assert fixed["robustness"] == pytest.approx((0.2 * 0.0 + 0.8 * 0.4 + 0.1 * 0.1) / 1.1)
+    with open(os.path.join(out, "robustness.csv"), newline="") as f:
+        rows = {w["policy"]: w for w in csv.DictReader(f)}
+    assert float(rows["bc_multiview"]["robustness"]) == pytest.approx(0.83 / 1.1)
+    assert float(rows["bc_multiview"]["yaw_lo"]) == pytest.approx(-0.8)
+
+
+def test_plots_are_valid_pngs(made):
+    runs, out, result = made
+    names = sorted(os.path.basename(p) for p in result["plots"])
+    assert names == ["testsuite-door-demos.png", "testsuite-door-ood-50demos.png", "testsuite-stack-demos.png"]
+    for path in result["plots"]:
+        with open(path, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            assert im.size[0] > 400 and len(np.unique(np.asarray(im.convert("L")))) > 10
+
+
+class _Links(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links = []
+
+    def handle_starttag(self, tag, attrs):
+        self.links += [v for k, v in attrs if k in ("href", "src") and v is not None]
+
+
+def test_index_links_everything_relatively(made):
+    runs, out, result = made
+    with open(result["index_html"], encoding="utf-8") as f:
+        page = f.read()
+    parser = _Links()
+    parser.feed(page)
+    links = set(parser.links)
+    for path in result["plots"]:
+        assert os.path.relpath(path, out) in links
+    videos = [v for r in records.load_records(runs, kind="eval") for v in r["videos"].values()]
+    assert videos and all(v in links for v in videos)
+    assert {"features/door_ssam/features.png", "features/door_ssam/summary.json"} <= links
+    for link in links:
+        assert "://" not in link and not link.startswith(("/", "file:", "data:")), link
+        assert os.path.exists(os.path.join(out, link)), link
+    assert "<td>pi_f &lt;x&gt;</td><td>4.25</td>" in page  # summary.md's table rendered, escaped
+    assert "ext&lt;b&gt;&amp;co" in page and OUTSIDE_NAME not in page
+    assert "http:" not in page and "https:" not in page
+
+
+def test_run_prints_markdown(made, capsys):
+    runs, out, _ = made
+    parser = argparse.ArgumentParser()
+    report.add_arguments(parser)
+    assert parser.parse_args([]).runs == "results/runs" and parser.parse_args([]).out == "results"
+    args = parser.parse_args(["--runs", runs, "--out", out, "--suite", SUITE])
+    assert report.run(args) == 0
+    stdout = capsys.readouterr().out
+    assert "| door | π_m | 50 | T_m | 0.80 | 0.40 | 3 | 30 |" in stdout and "outside" not in stdout
+
+
+def _run_error(capsys, runs, out):
+    code = report.run(argparse.Namespace(runs=str(runs), out=str(out), suite=None))
+    err = capsys.readouterr().err
+    return code, err
+
+
+def test_run_bad_input(tmp_path, capsys):
+    code, err = _run_error(capsys, tmp_path / "empty", tmp_path / "out")
+    assert code == 2 and err.count("\n") == 1 and "no eval records" in err
+    runs = tmp_path / "runs"
+    _eval(str(runs), str(tmp_path / "out"), "eval/door/x", "door", 1, policy="p", videos=False, demos=None, seed=None)
+    (runs / "foreign.json").write_text(json.dumps({"hello": "world"}))
+    code, err = _run_error(capsys, runs, tmp_path / "out")
+    assert code == 2 and err.count("\n") == 1 and "foreign.json" in err
+    (runs / "foreign.json").write_text("{not json")
+    code, err = _run_error(capsys, runs, tmp_path / "out")
+    assert code == 2 and err.count("\n") == 1
+    (runs / "foreign.json").unlink()
+    _eval(str(runs), str(tmp_path / "out"), "eval/door/y", "door", 12, policy="p", videos=False, demos=None, seed=None)
+    code, err = _run_error(capsys, runs, tmp_path / "out")  # 12 successes in 10 episodes
+    assert code == 2 and err.count("\n") == 1 and "12 successes in 10 episodes" in err
+    os.remove(records.record_path(str(runs), SUITE, "eval/door/y"))
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    code, err = _run_error(capsys, runs, blocker)
+    assert code == 2 and err.count("\n") == 1 and "cannot write" in err
+
+
+@pytest.mark.skipif(page_check.chromium_path() is None, reason="no chromium")
+def test_screenshot_is_not_blank(made, tmp_path):
+    runs, out, result = made
+    png = page_check.screenshot(result["index_html"], str(tmp_path / "page.png"), width=1000, height=1400)
+    with Image.open(png) as im:
+        assert im.size == (1000, 1400)
+        assert len(np.unique(np.asarray(im.convert("L")))) > 2
+
+
+def test_screenshot_without_chromium(monkeypatch, tmp_path):
+    monkeypatch.setattr(page_check, "chromium_path", lambda: None)
+    with pytest.raises(page_check.PageCheckError, match="Chromium not found"):
+        page_check.screenshot(str(tmp_path / "x.html"), str(tmp_path / "x.png"))
