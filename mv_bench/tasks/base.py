@@ -22,6 +22,11 @@ Observations a policy may use (identical keys and shapes in both views):
                      at reset.
 Privileged observations (for experts and analysis only, never a policy input):
   ``base_pose`` (x, y, z, yaw of B in the world) and each task's object poses.
+
+Ground truth for analysis (not an observation): ``render_basecam_segmentation`` gives the
+MuJoCo geom seen at each base-camera pixel (same 64x48 image, same upright orientation as
+``basecam_image``) and ``basecam_labels`` maps it to ``LABEL_ELSEWHERE`` / ``LABEL_GRIPPER``
+/ ``LABEL_OBJECT``; a task names its manipulated object in ``task_object_bodies``.
 """
 from __future__ import annotations
 
@@ -44,6 +49,9 @@ from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose
 
 VIEWS = ("fixed", "multiview")
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
+#: per-pixel ground-truth classes of ``MVEnv.basecam_labels``
+LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT = 0, 1, 2
+LABEL_NAMES = ("elsewhere", "gripper", "object")
 
 
 class MVArena(Arena):
@@ -89,6 +97,10 @@ class MVEnv(ManipulationEnv):
     #: image observations already in row-0-at-the-top order (robosuite's own camera
     #: observations are bottom row first); robomimic's wrapper must not flip these
     upright_image_keys = ("basecam_image", "basecam_depth")
+    #: the task object (what the policy manipulates), for analysis: MuJoCo body names,
+    #: each with every body below it; the first body's frame is the object frame and its
+    #: origin the point the gripper closes on (``mv_bench.analysis.features``)
+    task_object_bodies: tuple = ()
 
     def __init__(
         self,
@@ -312,6 +324,49 @@ class MVEnv(ManipulationEnv):
     def normalize_depth(self, depth_m):
         return cam.normalize_depth(depth_m, self.depth_near, self.depth_far)
 
+    def render_basecam_segmentation(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
+        """The MuJoCo geom seen at each base-camera pixel: int32 (H, W) geom ids, -1 where
+        no geom is (or something other than a geom), row 0 at the top, pixel for pixel
+        the image of :meth:`render_basecam` in the same state."""
+        self.sim._render_context_offscreen.gl_ctx.make_current()
+        model, data = self.sim.model._model, self.sim.data._data
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        seg = self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, segmentation=True)
+        # (H, W, 2): MuJoCo object type and id per pixel, bottom row first
+        ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
+        return ids[::-1].astype(np.int32)
+
+    def geom_labels(self) -> np.ndarray:
+        """uint8 (ngeom,): ``LABEL_GRIPPER`` for the geoms of the gripper (the bodies rigidly
+        attached to it and everything below them: the arm's last link, which the hand is
+        bolted to, the hand and the fingers), ``LABEL_OBJECT`` for those of
+        ``task_object_bodies`` (and the bodies below them), ``LABEL_ELSEWHERE`` otherwise."""
+        m = self.sim.model
+        parent = np.asarray(m.body_parentid)
+        gripper = m.body_name2id(self.robots[0].gripper["right"].root_body)
+        while m.body_jntnum[gripper] == 0 and parent[gripper] != 0:  # up through fixed attachments
+            gripper = parent[gripper]
+
+        def subtree(root_id):
+            inside = np.zeros(m.nbody, dtype=bool)
+            inside[root_id] = True
+            for b in range(m.nbody):  # MuJoCo numbers a parent before its children
+                inside[b] |= b != 0 and inside[parent[b]]
+            return inside
+
+        labels = np.full(m.nbody, LABEL_ELSEWHERE, dtype=np.uint8)
+        for name in self.task_object_bodies:
+            labels[subtree(m.body_name2id(name))] = LABEL_OBJECT
+        labels[subtree(gripper)] = LABEL_GRIPPER
+        return labels[np.asarray(m.geom_bodyid)]
+
+    def basecam_labels(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT) -> np.ndarray:
+        """uint8 (H, W) ground-truth class of each base-camera pixel (``LABEL_*``; no geom
+        counts as ``LABEL_ELSEWHERE``), row 0 at the top."""
+        ids = self.render_basecam_segmentation(width, height)
+        return np.where(ids >= 0, self.geom_labels()[np.maximum(ids, 0)], LABEL_ELSEWHERE).astype(np.uint8)
+
     def base_to_world(self) -> np.ndarray:
         """T_WB from the simulator."""
         T = np.eye(4)
@@ -437,4 +492,5 @@ def _fast_render_settings(task_model) -> None:
             el.set(k, v)
 
 
-__all__ = ["MVEnv", "MVArena", "VIEWS", "add_table"]
+__all__ = ["MVEnv", "MVArena", "VIEWS", "add_table", "LABEL_ELSEWHERE", "LABEL_GRIPPER", "LABEL_OBJECT",
+           "LABEL_NAMES"]

@@ -30,6 +30,11 @@ class CabinetEnv(MVEnv):
     front_name: str
     front_joint: str
 
+    @property
+    def task_object_bodies(self) -> tuple:
+        """The handle (first: its frame is the object frame) and the front it is fixed to."""
+        return (f"{self.front_name}_handle", self.front_name)
+
     # --- scene -----------------------------------------------------------------------------
     def _load_scene(self, arena):
         cabinet.add_carcass(arena.worldbody, "cabinet", self.carcass)

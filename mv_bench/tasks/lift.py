@@ -107,6 +107,7 @@ class MVLift(MVEnv):
     block_box_size = 0.25
     #: lift height for success (metres above the resting height)
     lift_height = 0.075
+    task_object_bodies = ("block_main",)
 
     # --- scene -----------------------------------------------------------------------------
     def _load_scene(self, arena):

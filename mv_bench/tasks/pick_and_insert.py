@@ -114,6 +114,7 @@ class MVPickAndInsert(MVEnv):
     hole_xy = np.array(HOLE_XY)
     hole_bottom_z = TABLE_TOP_Z
     hole_top_z = TABLE_TOP_Z + HOLE_DEPTH
+    task_object_bodies = ("peg_main",)
 
     # --- scene ---------------------------------------------------------------------------
     def _load_scene(self, arena):

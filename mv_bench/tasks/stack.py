@@ -66,6 +66,7 @@ class MVStack(MVEnv):
     stack_height_tol = 0.004
     #: blue counts as lifted this far above its resting height (metres)
     lift_margin = 0.04
+    task_object_bodies = ("blue_block_main",)  # the block to move (green counts as elsewhere)
 
     # --- scene -----------------------------------------------------------------------------
     def _load_scene(self, arena):

@@ -58,6 +58,10 @@ The convolutions run through :class:`EnsembleConvReLU`, whose ``torch.func.vmap`
 makes the members of a batched ensemble (:mod:`mv_bench.training.ensemble`) one grouped
 convolution.
 
+For analysis, :func:`record_soft_argmax` records every soft-argmax pool's feature maps and
+keypoints during a forward pass, and :meth:`MVPaperConv.receptive_field` maps feature-map
+cells to input pixels (``mv_bench.analysis.features``).
+
 When a checkpoint is loaded the first layer's weights come from the checkpoint, so
 :func:`skip_pretrained_init` (used by :func:`register`'s wrapper of robomimic's
 ``policy_from_checkpoint`` and by :mod:`mv_bench.training.policy`) builds it without
@@ -69,6 +73,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -251,6 +256,18 @@ class MVPaperConv(BaseNets.ConvBase):
         h, w = (h - 7) // 2 + 1, (w - 7) // 2 + 1
         return [32, h - 2, w - 2]
 
+    def receptive_field(self):
+        """``(offset, stride)``, input pixels: the receptive field of output cell (column j,
+        row i) is centred at continuous input pixel coordinates (offset + stride * j,
+        offset + stride * i), pixel k spanning [k, k + 1) (``mv_bench.robots.camera``'s
+        convention). For the three unpadded convolutions here: (5.5, 2)."""
+        offset, stride = 0.5, 1
+        for conv in (self.conv1, self.conv2, self.conv3):
+            (k, _), (s, _), (p, _) = conv.kernel_size, conv.stride, conv.padding
+            offset += ((k - 1) / 2 - p) * stride
+            stride *= s
+        return offset, stride
+
     def forward(self, inputs):
         x = inputs
         for conv in (self.conv1, self.conv2, self.conv3):
@@ -292,6 +309,53 @@ class MVSpatialSoftArgmax(BaseNets.ConvBase):
         c, h, w = self._shape
         attention = F.softmax(feature.reshape(*feature.shape[:-2], h * w) / self.temperature, dim=-1)
         return attention @ self.pos
+
+
+class SoftArgmaxRecord(NamedTuple):
+    """One forward call of an :class:`MVSpatialSoftArgmax`, recorded by :func:`record_soft_argmax`.
+
+    Attributes:
+        name: the pool's qualified module name inside the recorded module.
+        features: (B, C, H, W) the feature maps it pooled (the backbone's output, after its
+            ReLU; before the division by the temperature), detached.
+        keypoints: (B, C, 2) its output, (x, y) in [-1, 1] (see the class), detached.
+    """
+
+    name: str
+    features: torch.Tensor
+    keypoints: torch.Tensor
+
+
+@contextlib.contextmanager
+def record_soft_argmax(module: nn.Module):
+    """Record every forward call of the :class:`MVSpatialSoftArgmax` pools inside ``module``
+    while the context is active. Yields a list to which each call appends a
+    :class:`SoftArgmaxRecord`, in call order; the hooks are removed on exit.
+
+    Only plain forward passes can be recorded: inside ``torch.func.vmap`` (the batched
+    ensemble's forward) the pools see batched tensors, which cannot leave the transform,
+    and the hook raises RuntimeError. Evaluate ensemble members one at a time instead
+    (``torch.func.functional_call`` of ``EnsembleActor.template`` with one member's state).
+    """
+    from torch._C._functorch import is_batchedtensor
+
+    records = []
+
+    def hook_for(name):
+        def hook(pool, inputs, output):
+            if is_batchedtensor(inputs[0]) or is_batchedtensor(output):
+                raise RuntimeError("record_soft_argmax cannot record inside torch.func.vmap; "
+                                   "run the ensemble members one at a time")
+            records.append(SoftArgmaxRecord(name, inputs[0].detach(), output.detach()))
+        return hook
+
+    handles = [m.register_forward_hook(hook_for(name)) for name, m in module.named_modules()
+               if isinstance(m, MVSpatialSoftArgmax)]
+    try:
+        yield records
+    finally:
+        for h in handles:
+            h.remove()
 
 
 class MVRGBDCore(ObsCore.EncoderCore, BaseNets.ConvBase):
