@@ -10,12 +10,13 @@ export MUJOCO_GL ?= egl
 $(VENV)/.installed: setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test,ray]"
 	touch $@
 
-## quickstart: the main job (the benchmark's quick suite as it stands today)
+## quickstart: the main job: the quick suite from nothing (collect, train, evaluate, report);
+## run again, it finishes what an interrupted run left
 quickstart: $(VENV)/.installed
-	$(VENV)/bin/mv-bench quickstart
+	$(VENV)/bin/mv-bench run --suite configs/suites/quick.json --resume
 
 ## test: the test suite (long simulations are behind the `slow` marker)
 test: $(VENV)/.installed

@@ -30,5 +30,13 @@ def _robosuite_log_filter(record: logging.LogRecord) -> bool:
 if not os.environ.get("MV_BENCH_ROBOSUITE_LOGS"):
     logging.getLogger("robosuite_logs").addFilter(_robosuite_log_filter)
 
+# torch's CUDA build brings triton, which torch's compiler stack imports (torchvision and
+# robomimic import that). triton loading after a MuJoCo EGL context exists (Mesa's
+# llvmpipe brings its own LLVM) crashes the process with SIGSEGV, so load it first.
+try:
+    import triton  # noqa: E402,F401
+except ImportError:
+    pass
+
 from mv_bench.robots import mv_panda  # noqa: E402,F401  (registers MVPanda with robosuite)
 from mv_bench import tasks  # noqa: E402,F401  (registers the MV* tasks with robosuite)

@@ -1,6 +1,10 @@
 """The ``mv-bench`` command line.
 
-    mv-bench quickstart                 # the main job, as far as the pipeline exists today
+    mv-bench run --suite configs/suites/quick.json [--resume] [--backend ray]   # the main job
+    mv-bench report [--runs results/runs] [--out results]
+    mv-bench eval --policy my_module:make_policy --task door --view multiview [--name NAME]
+    mv-bench analyze-features --policy-m CKPT_M --policy-f CKPT_F --task door [--episodes 5]
+    mv-bench check                      # a 15-second check of the install: envs, a dataset, views
     mv-bench tasks                      # list the tasks
     mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
     mv-bench collect --task door --view multiview --episodes 200 --out data/door_multiview.hdf5 --workers 2 --seed 0
@@ -64,11 +68,10 @@ def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
     return written
 
 
-def quickstart(out_dir: str, steps: int = 30, demos: int = 4) -> None:
-    """The main job as far as the pipeline reaches today: build every task in both views
-    and measure its step rate, collect a small expert dataset of Door in multiview,
-    validate it (replay included), and save the views. Policy training and evaluation
-    join this job as those layers land; nothing printed here is a policy result."""
+def check(out_dir: str, steps: int = 30, demos: int = 4) -> None:
+    """A quick check of an install: build every task in both views and measure its step
+    rate, collect a small expert dataset of Door in multiview, validate it (replay
+    included), and save the views. Nothing printed here is a policy result."""
     import shutil
 
     import numpy as np
@@ -78,7 +81,7 @@ def quickstart(out_dir: str, steps: int = 30, demos: int = 4) -> None:
     from mv_bench.tasks import TASKS, VIEWS, make_env
 
     os.makedirs(out_dir, exist_ok=True)
-    print("mv-bench quickstart 1/3: environments")
+    print("mv-bench check 1/3: environments")
     print(f"{'task':18s}{'view':11s}{'obs keys':>9s}{'act dim':>9s}{'steps/s':>10s}")
     for task in sorted(TASKS):
         for view in VIEWS:
@@ -94,7 +97,7 @@ def quickstart(out_dir: str, steps: int = 30, demos: int = 4) -> None:
             rate = steps / (time.perf_counter() - start)
             print(f"{task:18s}{view:11s}{len(obs):9d}{env.action_dim:9d}{rate:10.1f}")
             env.close()
-    print(f"mv-bench quickstart 2/3: {demos} expert demos of door/multiview")
+    print(f"mv-bench check 2/3: {demos} expert demos of door/multiview")
     dataset = os.path.join(out_dir, "door_multiview.hdf5")
     for stale in (dataset, dataset + ".parts"):
         if os.path.isdir(stale):
@@ -104,7 +107,7 @@ def quickstart(out_dir: str, steps: int = 30, demos: int = 4) -> None:
     report = collect("door", "multiview", demos, dataset, seed=0, workers=min(2, os.cpu_count() or 1), counts=())
     print(f"{dataset}: {report.demos} demos, {report.failures} failed attempts, {report.steps_per_second:.0f} steps/s")
     print(validate(dataset).text())
-    print("mv-bench quickstart 3/3: views")
+    print("mv-bench check 3/3: views")
     paths = render_views(sorted(TASKS), DEFAULT_YAWS, os.path.join(out_dir, "views"))
     print(f"{len(paths)} images in {os.path.join(out_dir, 'views')}")
 
@@ -152,8 +155,16 @@ class BadArgument(ValueError):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("quickstart", help="the main job (quick suite)")
-    p.add_argument("--out", default="results/quickstart", help="output folder")
+    from mv_bench.analysis import features
+    from mv_bench.benchmark import report, runner, score
+
+    for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
+                               ("report", report, "leaderboard, plots and results/index.html from the run records"),
+                               ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
+                               ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
+        module.add_arguments(sub.add_parser(name, help=text))
+    p = sub.add_parser("check", help="a quick check of the install (envs, a small dataset, views)")
+    p.add_argument("--out", default="results/check", help="output folder")
     sub.add_parser("tasks", help="list the tasks")
     p = sub.add_parser("render-views", help="save base-camera images of tasks at several base yaws")
     p.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
@@ -190,8 +201,10 @@ def main(argv=None) -> int:
     from mv_bench.tasks import TASKS, UnknownTaskError
 
     try:
-        if args.command == "quickstart":
-            quickstart(args.out)
+        if args.command in ("run", "report", "eval", "analyze-features"):
+            return {"run": runner, "report": report, "eval": score, "analyze-features": features}[args.command].run(args)
+        if args.command == "check":
+            check(args.out)
         elif args.command == "tasks":
             for name in sorted(TASKS):
                 print(f"{name:18s}{TASKS[name]}")

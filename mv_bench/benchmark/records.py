@@ -30,6 +30,8 @@ Common fields::
     eval_view     "multiview" | "fixed"
     yaw_range     null, or [lo, hi] radians: the base-yaw range of an OOD sweep point
     env_seed      the evaluation seed; episode k resets with seed episode_seeds(env_seed)[k]
+    lanes         envs stepped together (one inference batch); results depend on it in the
+                  last bits, so compare runs with equal lanes
     episodes, successes, success_rate
     episode_success [bool], episode_returns [float], episode_steps [int],
     episode_base_yaw [float] (radians, the base yaw of each episode), mean_base_yaw

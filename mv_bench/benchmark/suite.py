@@ -14,8 +14,10 @@ A suite file (``configs/suites/quick.json``) names only what differs from
     train         {config, ensemble, patience, init, overrides}: ``config`` is a robomimic
                   BC config JSON, relative to the suite file; ``overrides`` a nested dict
                   merged into it (e.g. {"train": {"num_epochs": 40}})
-    eval          {episodes, env_seed, workers, videos}: every policy sees the same
-                  ``episodes`` initial conditions, reset seeds episode_seeds(env_seed)
+    eval          {episodes, env_seed, workers, lanes, videos}: every policy sees the same
+                  ``episodes`` initial conditions, reset seeds episode_seeds(env_seed);
+                  ``lanes`` envs are stepped together, their observations one batch for
+                  the policy, in ``workers`` processes (see mv_bench.benchmark.evaluate)
     ood           null, or {demos, yaw_ranges, episodes, train_views}: the policies trained
                   on ``demos`` demos are evaluated in the multiview task with base yaws drawn
                   from each [lo, hi] of ``yaw_ranges`` (radians)
@@ -45,7 +47,7 @@ DEFAULTS = {
     "seeds": [1],
     "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
     "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {}},
-    "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "videos": True},
+    "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": 8, "videos": True},
     "ood": None,
 }
 OOD_DEFAULTS = {"demos": 200, "yaw_ranges": [], "episodes": 50, "train_views": ["multiview", "fixed"]}
@@ -245,7 +247,7 @@ def _eval_jobs(spec, task, train_view, demos, seed, tjob) -> list:
         name = eval_view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
         params = {"train_view": train_view, "demos": demos, "seed": seed, "eval_view": eval_view,
                   "yaw_range": yaw_range, "episodes": episodes, "env_seed": ev["env_seed"],
-                  "workers": ev["workers"], "videos": ev["videos"], "policy": f"bc_{train_view}",
+                  "workers": ev["workers"], "lanes": ev["lanes"], "videos": ev["videos"], "policy": f"bc_{train_view}",
                   "train_yaw_range": train_yaw_range(task, train_view)}
         job = Job(id=f"eval/{task}/{train_view}/{demos}demos/seed{seed}/{name}", kind="eval", task=task,
                   params=params, deps=[tjob.id], cpus=max(1, ev["workers"]))

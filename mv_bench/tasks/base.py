@@ -246,19 +246,21 @@ class MVEnv(ManipulationEnv):
         """Arm joint positions that put the grip site at ``pos_B`` (metres, base frame B)
         and, if given, at orientation ``R_B`` (3x3, in B): damped least squares from
         ``q_start`` (default: the robot's rest pose) on a scratch copy of the simulator
-        data, at the base pose the next reset will apply. Raises RuntimeError if the
-        target is not reached within ``tol`` (m, and rad for orientation)."""
+        data. The arm rides on the base, so the answer does not depend on where the base
+        stands: it is solved with the base at the world origin (B = W), which makes it the
+        same, to the last bit, whatever base pose the env happens to hold. Raises
+        RuntimeError if the target is not reached within ``tol`` (m, and rad for
+        orientation)."""
         robot = self.robots[0]
         model = self.sim.model._model
         data = mujoco.MjData(model)
         data.qpos[:] = self.sim.data.qpos
-        data.qpos[robot._ref_base_qpos] = robot.base_pose.as_array()[[0, 1, 3]]
+        data.qpos[robot._ref_base_qpos] = 0.0
         qidx, vidx = np.array(robot._ref_joint_pos_indexes), np.array(robot._ref_joint_vel_indexes)
         q = np.array(robot.robot_model.init_qpos if q_start is None else q_start, dtype=float)
         lo, hi = model.jnt_range[robot._ref_joint_indexes].T
-        T_WB = robot.base_pose.as_matrix()
-        target_pos = T_WB[:3, :3] @ np.asarray(pos_B, float) + T_WB[:3, 3]
-        target_R = None if R_B is None else T_WB[:3, :3] @ np.asarray(R_B, float)
+        target_pos = np.asarray(pos_B, float)
+        target_R = None if R_B is None else np.asarray(R_B, float)
         site = robot.eef_site_id["right"]
         jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
         for _ in range(iters):

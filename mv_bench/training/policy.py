@@ -1,17 +1,29 @@
-"""The evaluation policy interface: anything with ``reset()`` and ``__call__(obs) -> action``.
+"""The evaluation policy interface: anything with ``reset()`` and ``__call__(obs) -> action``,
+optionally ``act_batch(obs_list) -> actions`` for batched inference.
 
 ``obs`` is an mv_bench env's raw observation dict (``env.reset()`` / ``env.step()``:
 ``basecam_image`` uint8 (48, 64, 3), ``basecam_depth`` float32 (48, 64, 1), the
 proprioceptive keys, and privileged keys a policy must not use); the action is a numpy
 array in the env's action space. ``reset()`` is called before each episode.
 
+``act_batch(obs_list)`` takes the observations of several envs (one each, possibly of
+different episodes) and returns their actions as one float64 array (B, action_dim): one
+network pass instead of B. A policy that has it must be stateless across steps (plain,
+non-RNN BC), since one instance serves every env; ``mv_bench.benchmark.evaluate`` uses it
+when it is there and otherwise builds one policy per env.
+
 * :class:`CheckpointPolicy`: a robomimic checkpoint (``bc`` from ``mv-bench train
   --ensemble 1`` or robomimic's own ``train``; ``bc_ensemble`` from ``mv-bench train``),
   through robomimic's ``RolloutPolicy`` (an :class:`~mv_bench.training.ensemble.EnsemblePolicy`
   for ensembles: mean action; per-step member spread in ``spreads``). It passes only the
   keys the policy was trained on, processed as robomimic processes them.
+  :meth:`CheckpointPolicy.act_batch` runs the network once on a batch; its actions equal
+  the per-observation calls' up to float32 rounding (PyTorch's kernels sum in an order
+  that depends on the batch's size), not bit for bit.
 * :class:`CallablePolicy`: a user's function ``f(obs) -> action`` (optional ``reset``).
 * :func:`as_policy`: a checkpoint path, a policy, or a callable -> a policy.
+* :func:`act_batch`: a policy's actions for a list of observations (its own ``act_batch``,
+  else one call per observation).
 * :func:`rollout`: one episode of a policy in an env; :func:`env_from_checkpoint` builds the
   env a checkpoint was trained for (mv_bench's own, not robomimic's wrapper).
 """
@@ -75,6 +87,8 @@ class CheckpointPolicy:
         from mv_bench.training.ensemble import EnsemblePolicy
 
         self.is_ensemble = isinstance(self.rollout_policy, EnsemblePolicy)
+        #: ensembles: the member spread of each row of the last :meth:`act_batch` (B,)
+        self.last_spreads = None
 
     @property
     def spreads(self) -> list:
@@ -102,6 +116,39 @@ class CheckpointPolicy:
     def __call__(self, obs: dict) -> np.ndarray:
         return np.asarray(self.rollout_policy(self.prepare(obs)), dtype=np.float64)
 
+    def act_batch(self, obs_list) -> np.ndarray:
+        """Actions (B, action_dim), float64, for B raw observations, from one pass of the
+        network: each observation prepared as :meth:`prepare` does (and normalised as
+        robomimic's ``RolloutPolicy`` would), stacked, and given to the algo's
+        ``get_action`` (``bc``) or to the ensemble's members (``bc_ensemble``: their mean;
+        the spread of each row, as ``EnsemblePolicy`` measures it, goes to
+        :attr:`last_spreads`, the members' actions (n, B, action_dim) to
+        ``rollout_policy.last_member_actions``). Stateless: the episode's ``spreads`` are
+        not touched."""
+        import torch
+        import robomimic.utils.obs_utils as ObsUtils
+        import robomimic.utils.tensor_utils as TensorUtils
+
+        rollout_policy = self.rollout_policy
+        stats = rollout_policy.obs_normalization_stats
+        prepared = []
+        for obs in obs_list:
+            ob = self.prepare(obs)
+            prepared.append(ob if stats is None else ObsUtils.normalize_obs(ob, obs_normalization_stats=stats))
+        if not prepared:
+            raise ValueError("act_batch needs at least one observation")
+        batch = {key: np.stack([ob[key] for ob in prepared]) for key in self.obs_modalities}
+        batch = TensorUtils.to_float(TensorUtils.to_device(TensorUtils.to_tensor(batch), rollout_policy.policy.device))
+        with torch.no_grad():
+            if self.is_ensemble:
+                members = TensorUtils.to_numpy(rollout_policy.policy.get_member_actions(obs_dict=batch))
+                rollout_policy.last_member_actions = members
+                self.last_spreads = members.std(axis=0).mean(axis=-1).astype(np.float64)
+                actions = members.mean(axis=0)
+            else:
+                actions = TensorUtils.to_numpy(rollout_policy.policy.get_action(obs_dict=batch))
+        return np.asarray(actions, dtype=np.float64)
+
 
 def as_policy(obj) -> Policy:
     """A :class:`Policy` from a checkpoint path, a policy, or a callable."""
@@ -112,6 +159,15 @@ def as_policy(obj) -> Policy:
     if callable(obj):
         return CallablePolicy(obj)
     raise TypeError(f"not a policy: {obj!r} (need reset() and __call__(obs), a callable, or a checkpoint path)")
+
+
+def act_batch(policy, obs_list) -> np.ndarray:
+    """Actions (B, action_dim), float64, of ``policy`` for the observations ``obs_list``:
+    its own ``act_batch`` if it has one, else one ``policy(obs)`` call per observation in
+    order (so only for a policy whose calls do not depend on the ones before)."""
+    if hasattr(policy, "act_batch"):
+        return np.asarray(policy.act_batch(obs_list), dtype=np.float64)
+    return np.stack([np.asarray(policy(obs), dtype=np.float64) for obs in obs_list])
 
 
 def env_from_checkpoint(ckpt: dict, **overrides):
@@ -143,4 +199,5 @@ def rollout(policy, env, seed: int | None = None, horizon: int | None = None) ->
     return {"success": success, "steps": steps, "return": total}
 
 
-__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "as_policy", "env_from_checkpoint", "rollout"]
+__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "as_policy", "act_batch", "env_from_checkpoint",
+           "rollout"]

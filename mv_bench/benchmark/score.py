@@ -1,0 +1,138 @@
+"""``mv-bench eval``: score any policy on a task, into the leaderboard.
+
+    mv-bench eval --policy my_module:make_policy --task door --view multiview \\
+        [--name NAME] [--episodes 50] [--env-seed 100] [--workers 1] [--yaw-range LO HI] \\
+        [--results results] [--videos]
+
+``--policy`` is ``module:function`` (``function()`` returns a policy: anything with
+``reset()`` and ``__call__(obs) -> action``, see ``mv_bench.training.policy``; ``module``
+is imported with the current folder on the path) or a robomimic checkpoint ``.pth``. The
+policy sees the same initial conditions as the suites' policies (env seed 100 by
+default). The record goes to ``<results>/runs/outside/eval/<name>/<task>/<view>.json``
+(suite ``outside``), and ``mv-bench report`` lists it under ``NAME``. An existing record
+of the same name and condition is an error, never overwritten.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import re
+import sys
+import time
+
+from mv_bench.benchmark import records
+
+PROG = "mv-bench eval"
+SUITE = "outside"
+
+
+class ScoreError(Exception):
+    """Bad input to ``mv-bench eval`` (one-line message)."""
+
+
+def policy_factory(spec: str):
+    """A zero-argument callable making the policy ``spec`` names (see module docstring)."""
+    if spec.endswith(".pth"):
+        if not os.path.isfile(spec):
+            raise ScoreError(f"checkpoint {spec} does not exist")
+        from mv_bench.training.policy import CheckpointPolicy
+
+        path = os.path.abspath(spec)
+        return lambda: CheckpointPolicy(path, device="cpu")
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ScoreError(f"--policy {spec!r}: expected module:function or a .pth checkpoint")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ScoreError(f"--policy {spec!r}: cannot import {module_name!r} ({err})") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ScoreError(f"--policy {spec!r}: {module_name} has no callable {attr!r}")
+    return factory
+
+
+def default_name(spec: str) -> str:
+    """A record-friendly name for a policy spec: the function name, or the checkpoint's folder."""
+    if spec.endswith(".pth"):
+        return os.path.basename(os.path.dirname(os.path.abspath(spec))) or "checkpoint"
+    return spec.partition(":")[2]
+
+
+def score(spec: str, task: str, view: str, name: str | None = None, episodes: int = 50, env_seed: int = 100,
+          workers: int = 1, yaw_range=None, results: str = "results", videos: bool = False,
+          progress: bool = True) -> dict:
+    """Evaluate policy ``spec`` and write its record; returns the record."""
+    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.tasks import VIEWS, UnknownTaskError, env_name
+
+    try:
+        env_name(task)
+    except UnknownTaskError as err:
+        raise ScoreError(str(err)) from None
+    if view not in VIEWS:
+        raise ScoreError(f"unknown view {view!r} (views: {', '.join(VIEWS)})")
+    if episodes < 1 or workers < 1:
+        raise ScoreError("--episodes and --workers must be at least 1")
+    name = name or default_name(spec)
+    if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
+        raise ScoreError(f"--name {name!r}: use letters, digits and _.+- only")
+    condition = view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
+    job = f"eval/{name}/{task}/{condition}"
+    path = records.record_path(os.path.join(results, "runs"), SUITE, job)
+    if os.path.exists(path):
+        raise ScoreError(f"{path} exists: policy {name!r} was scored on this condition; choose another --name")
+    factory = policy_factory(spec)
+    start = time.perf_counter()
+    env_kwargs = {} if yaw_range is None else {"base_yaw_range": tuple(yaw_range)}
+    video_dir = os.path.join(results, "videos", SUITE) if videos else None
+    result = evaluate(factory, task, view, episodes, env_seed=env_seed, workers=workers, env_kwargs=env_kwargs,
+                      video_dir=video_dir, video_stem=job.replace("/", "_"), progress=progress, desc=job)
+    settings = {"policy_source": spec, "task": task, "eval_view": view, "yaw_range": yaw_range, "episodes": episodes,
+                "env_seed": env_seed}
+    config_hash = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+    fields = {"policy": name, "policy_source": spec, "train_view": None, "train_yaw_range": None, "demos": None,
+              "seed": None, "eval_view": view, "yaw_range": list(yaw_range) if yaw_range is not None else None,
+              "env_seed": env_seed}
+    fields.update({k: result[k] for k in ("episodes", "successes", "success_rate", "episode_success", "episode_returns",
+                                          "episode_steps", "episode_base_yaw", "mean_base_yaw")})
+    fields["videos"] = {k: os.path.relpath(v, results) for k, v in result.get("videos", {}).items()}
+    record = records.make_record("eval", SUITE, job, task, config_hash, time.perf_counter() - start, **fields)
+    records.write_record(path, record)
+    record["_path"] = path
+    return record
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--policy", required=True, help="module:function (returns a policy) or a checkpoint .pth")
+    parser.add_argument("--task", required=True, help="task name (mv-bench tasks)")
+    parser.add_argument("--view", required=True, help="multiview or fixed")
+    parser.add_argument("--name", default=None, help="the policy's name in the leaderboard (default: from --policy)")
+    parser.add_argument("--episodes", type=int, default=50, help="episodes (default 50, the paper's)")
+    parser.add_argument("--env-seed", type=int, default=100, help="evaluation seed (default 100, the suites')")
+    parser.add_argument("--workers", type=int, default=1, help="env worker processes (default 1)")
+    parser.add_argument("--yaw-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                        help="base yaws in [LO, HI] radians (an out-of-distribution condition)")
+    parser.add_argument("--results", default="results", help="results folder (default results)")
+    parser.add_argument("--videos", action="store_true", help="save one success and one failure GIF")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    try:
+        record = score(args.policy, args.task, args.view, name=args.name, episodes=args.episodes,
+                       env_seed=args.env_seed, workers=args.workers, yaw_range=args.yaw_range, results=args.results,
+                       videos=args.videos, progress=not args.quiet)
+    except ScoreError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    print(f"{PROG}: {record['policy']} on {record['task']}/{record['eval_view']}: {record['successes']}/"
+          f"{record['episodes']} successes ({100 * record['success_rate']:.0f}%); record {record['_path']}")
+    return 0
+
+
+__all__ = ["ScoreError", "policy_factory", "default_name", "score", "add_arguments", "run"]

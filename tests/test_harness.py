@@ -1,0 +1,148 @@
+"""The benchmark harness end to end on the smoke suite: a run killed part-way resumes and
+redoes nothing that had finished; the Ray backend gives the local backend's results;
+``mv-bench eval`` scores an outside policy into the leaderboard."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mv_bench.benchmark import records
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMOKE = os.path.join(ROOT, "configs", "suites", "smoke.json")
+SMOKE_JOBS = 12  # 2 collect, 2 train, 2 x (2 views + 2 yaw ranges) eval
+
+
+def mv_bench(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "mv_bench.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=900, **kwargs)
+
+
+def snapshot(runs):
+    """{record path: (mtime_ns, content)} of every record under ``runs``."""
+    out = {}
+    for dirpath, _, files in os.walk(runs):
+        for name in files:
+            path = os.path.join(dirpath, name)
+            with open(path) as f:
+                out[path] = (os.stat(path).st_mtime_ns, f.read())
+    return out
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """The smoke suite, killed (SIGKILL to the runner's process group) once its first
+    training record exists, then finished with --resume."""
+    base = tmp_path_factory.mktemp("smoke")
+    results, work = str(base / "results"), str(base / "work")
+    args = ["--suite", SMOKE, "--results", results, "--work", work, "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "mv_bench.cli", "run", *args], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    train_records = os.path.join(results, "runs", "smoke", "train")
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        if os.path.isdir(train_records) and any(files for _, _, files in os.walk(train_records)):
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)  # the job processes die with the runner (PR_SET_PDEATHSIG)
+    before = snapshot(os.path.join(results, "runs"))
+    again = mv_bench("run", *args)
+    resumed = mv_bench("run", *args, "--resume")
+    return {"results": results, "work": work, "before": before, "again": again, "resumed": resumed}
+
+
+def test_killed_run_resumes_without_redoing_finished_jobs(smoke_run):
+    before = smoke_run["before"]
+    assert 3 <= len(before) < SMOKE_JOBS  # the two datasets and a policy were done, not everything
+    assert not any(os.path.basename(p).startswith(".tmp-") for p in before)  # no half-written record
+    # a second run without --resume refuses to mix with the first
+    assert smoke_run["again"].returncode == 2
+    assert "pass --resume" in smoke_run["again"].stderr and len(smoke_run["again"].stderr.strip().splitlines()) == 1
+    resumed = smoke_run["resumed"]
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"{len(before)} skipped" in resumed.stdout
+    after = snapshot(os.path.join(smoke_run["results"], "runs"))
+    assert len(after) == SMOKE_JOBS
+    for path, state in before.items():
+        assert after[path] == state, f"{path} was redone"
+
+
+def test_smoke_run_records_and_report(smoke_run):
+    results = smoke_run["results"]
+    evals = records.load_records(os.path.join(results, "runs"), kind="eval", suite="smoke")
+    assert len(evals) == 8
+    for r in evals:
+        assert r["episodes"] == 2 and len(r["episode_success"]) == 2 and len(r["episode_returns"]) == 2
+        assert r["successes"] == sum(r["episode_success"])
+        assert r["git_commit"] is None or len(r["git_commit"]) == 40
+        assert r["versions"]["robosuite"] == "1.5.2" and r["hardware"]["cores"] >= 1 and r["wall_time_s"] > 0
+        if r["yaw_range"] is not None:
+            lo, hi = r["yaw_range"]
+            assert all(lo - 0.03 <= yaw <= hi + 0.03 for yaw in r["episode_base_yaw"])  # + the seeding noise
+        elif r["eval_view"] == "fixed":
+            assert all(yaw == pytest.approx(0.0, abs=1e-9) for yaw in r["episode_base_yaw"])
+    # every policy saw the same initial conditions in the same condition
+    by_condition = {}
+    for r in evals:
+        by_condition.setdefault((r["eval_view"], str(r["yaw_range"])), []).append(r["episode_base_yaw"])
+    for yaws in by_condition.values():
+        assert len(yaws) == 2 and yaws[0] == yaws[1]
+    for name in ("leaderboard.md", "leaderboard.csv", "index.html"):
+        assert os.path.isfile(os.path.join(results, name)), name
+    assert "π_m" in smoke_run["resumed"].stdout  # the leaderboard table is printed
+
+
+def test_ray_backend_gives_the_local_results(smoke_run, tmp_path):
+    pytest.importorskip("ray")
+    results = str(tmp_path / "results")
+    out = mv_bench("run", "--suite", SMOKE, "--backend", "ray", "--results", results, "--work", str(tmp_path / "work"),
+                   "--quiet", "--no-report", "--set", 'views=["multiview"]', "--set", "ood=null")
+    assert out.returncode == 0, out.stderr[-3000:]
+    ray_evals = records.load_records(os.path.join(results, "runs"), kind="eval")
+    assert len(ray_evals) == 1
+    local = records.read_record(records.record_path(os.path.join(smoke_run["results"], "runs"), "smoke",
+                                                    ray_evals[0]["job"]))
+    for key in ("config_hash", "episode_success", "episode_steps", "episode_base_yaw"):
+        assert ray_evals[0][key] == local[key], key
+    assert ray_evals[0]["episode_returns"] == pytest.approx(local["episode_returns"], rel=1e-6)
+
+
+def test_outside_policy_enters_the_leaderboard(smoke_run, tmp_path):
+    module = tmp_path / "my_policies.py"
+    module.write_text("import numpy as np\n"
+                      "class Still:\n"
+                      "    def reset(self):\n        pass\n"
+                      "    def __call__(self, obs):\n        return np.zeros(7)\n"
+                      "def make_policy():\n    return Still()\n")
+    results = smoke_run["results"]
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    out = mv_bench("eval", "--policy", "my_policies:make_policy", "--task", "door", "--view", "multiview",
+                   "--episodes", "2", "--name", "still", "--results", results, "--quiet", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "0/2 successes" in out.stdout
+    again = mv_bench("eval", "--policy", "my_policies:make_policy", "--task", "door", "--view", "multiview",
+                     "--episodes", "2", "--name", "still", "--results", results, env=env)
+    assert again.returncode == 2 and "exists" in again.stderr
+    report = mv_bench("report", "--runs", os.path.join(results, "runs"), "--out", results)
+    assert report.returncode == 0, report.stderr[-2000:]
+    with open(os.path.join(results, "leaderboard.csv")) as f:
+        assert "still" in f.read()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--suite", "nope.json"], "does not exist"),
+    (["eval", "--policy", "no_such_module:f", "--task", "door", "--view", "multiview"], "cannot import"),
+    (["eval", "--policy", "missing.pth", "--task", "door", "--view", "multiview"], "does not exist"),
+    (["eval", "--policy", "x:y", "--task", "dor", "--view", "multiview"], "unknown task"),
+])
+def test_cli_bad_input_is_one_line(args, message, tmp_path):
+    out = mv_bench(*args, "--results", str(tmp_path)) if args[0] == "eval" else mv_bench(*args)
+    assert out.returncode == 2
+    assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
