@@ -13,6 +13,7 @@ import signal
 import numpy as np
 import pytest
 
+from demo_helpers import write_reach_dataset
 from mv_bench.compat import robomimic as compat
 
 compat.apply()
@@ -48,25 +49,7 @@ def base_key(obs):
 @pytest.fixture(scope="module")
 def door_dataset(tmp_path_factory):
     """4 MVDoor multiview demos of 10 steps: a proportional reach to a base-frame point."""
-    from mv_bench.data.dataset import DatasetWriter, env_meta
-    from mv_bench.experts import run_episode
-    from mv_bench.experts.base import Expert
-
-    class Reach(Expert):
-        def _plan(self, obs):
-            arm = np.zeros(self.action_dim - 1)
-            arm[:3] = 8.0 * (np.array([0.5, 0.0, 0.35]) - obs["robot0_base_to_eef_pos"])
-            return arm, -1.0
-
-    path = str(tmp_path_factory.mktemp("data") / "door.hdf5")
-    env = make_env("door", view="multiview", seed=0, horizon=DEMO_STEPS)
-    writer = DatasetWriter(path, env_meta(env))
-    for i in range(DEMOS):
-        _, _, episode = run_episode(env, Reach(env, np.random.default_rng(i)), seed=i, record=True)
-        writer.add(i, episode)
-    env.close()
-    writer.finalize(seed=0, counts=[])
-    return path
+    return write_reach_dataset(str(tmp_path_factory.mktemp("data") / "door.hdf5"), DEMOS, DEMO_STEPS)
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +236,7 @@ def test_a_dying_worker_is_a_runtime_error_and_ctrl_c_stops_every_worker():
     def kill_a_worker(obs):
         calls.append(1)
         if len(calls) == 3:
-            os.kill(eval_workers()[0].pid, signal.SIGKILL)
+            os.kill(next(p for p in eval_workers() if p.name == "mv_bench-eval-0").pid, signal.SIGKILL)
         return np.zeros(7)
 
     with pytest.raises(RuntimeError, match=r"evaluation worker 0 \(pid \d+\) died \(killed by SIGKILL\)"):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from demo_helpers import write_reach_dataset
 from mv_bench.compat import robomimic as compat
 
 compat.apply()
@@ -60,27 +61,10 @@ def lift_env():
 def door_dataset(tmp_path_factory):
     """6 MVDoor multiview demos of 12 steps: a proportional reach to the handle, closing
     the gripper within 4 cm of it."""
-    from mv_bench.data.dataset import DatasetWriter, env_meta
-    from mv_bench.experts import run_episode
-    from mv_bench.experts.base import Expert
-
-    class Reach(Expert):
-        def _plan(self, obs):
-            eef = obs["robot0_base_to_eef_pos"]
-            target = self.to_base(obs["handle_pos"]) + np.array([0.0, 0.0, 0.03])
-            arm = np.zeros(self.action_dim - 1)
-            arm[:3] = self.position_command(eef, target)
-            return arm, (1.0 if np.linalg.norm(target - eef) < 0.04 else -1.0)
-
-    path = str(tmp_path_factory.mktemp("features_data") / "door.hdf5")
-    env = make_env("door", view="multiview", seed=0, horizon=STEPS)
-    writer = DatasetWriter(path, env_meta(env))
-    for i in range(DEMOS):
-        _, _, episode = run_episode(env, Reach(env, np.random.default_rng(i)), seed=i, record=True)
-        writer.add(i, episode)
-    env.close()
-    writer.finalize(seed=0, counts=[DEMOS])
-    return path
+    return write_reach_dataset(
+        str(tmp_path_factory.mktemp("features_data") / "door.hdf5"), DEMOS, STEPS, counts=[DEMOS], saturate=True,
+        target_B=lambda expert, obs: expert.to_base(obs["handle_pos"]) + np.array([0.0, 0.0, 0.03]),
+        gripper=lambda obs, target: 1.0 if np.linalg.norm(target - obs["robot0_base_to_eef_pos"]) < 0.04 else -1.0)
 
 
 @pytest.fixture(scope="module")

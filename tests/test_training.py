@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 
+from demo_helpers import write_reach_dataset
 from mv_bench.compat import robomimic as compat
 
 compat.apply()
@@ -51,27 +52,11 @@ SHAPES = OrderedDict([("basecam_depth", [1, 48, 64]), ("basecam_image", [3, 48, 
 # --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def door_dataset(tmp_path_factory):
-    """10 MVDoor multiview demos of 20 steps: a proportional reach to a base-frame point."""
-    from mv_bench.data.dataset import DatasetWriter, env_meta
-    from mv_bench.experts import run_episode
-    from mv_bench.experts.base import Expert
-    from mv_bench.tasks import make_env
-
-    class Reach(Expert):
-        def _plan(self, obs):
-            arm = np.zeros(self.action_dim - 1)
-            arm[:3] = 8.0 * (np.array([0.5, 0.0, 0.35]) - obs["robot0_base_to_eef_pos"])
-            return arm, (1.0 if obs["robot0_base_to_eef_pos"][2] < 0.4 else -1.0)
-
+    """10 MVDoor multiview demos of 20 steps: a proportional reach to a base-frame point,
+    the gripper closing below 40 cm."""
     path = str(tmp_path_factory.mktemp("data") / "door.hdf5")
-    env = make_env("door", view="multiview", seed=0, horizon=STEPS)
-    writer = DatasetWriter(path, env_meta(env))
-    for i in range(DEMOS):
-        _, _, episode = run_episode(env, Reach(env, np.random.default_rng(i)), seed=i, record=True)
-        writer.add(i, episode)
-    env.close()
-    writer.finalize(seed=0, counts=[DEMOS])
-    return path
+    return write_reach_dataset(path, DEMOS, STEPS, counts=[DEMOS],
+                               gripper=lambda obs, target: 1.0 if obs["robot0_base_to_eef_pos"][2] < 0.4 else -1.0)
 
 
 @pytest.fixture(scope="module")
