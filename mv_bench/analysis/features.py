@@ -77,7 +77,8 @@ Outputs
 ``summary.json``
     Provenance (checkpoints and their SHA-256, task, seeds, steps, horizon, date, the
     definitions above), per-episode recording windows and base poses, counts of
-    qualifying features, and for every selected feature its label, frame, mean
+    qualifying features, the three features most often on each label (qualifying or
+    not, with their hit fractions), and for every selected feature its label, frame, mean
     activation, hit fraction, mean position, covariance (m^2), eigenvalues and 2-sigma
     volume (cm^3).
 ``summary.md``
@@ -357,12 +358,16 @@ def analyze(samples: PolicySamples, object_body: str) -> dict:
     n_samples, n_features = a["labels"].shape
     result = {"checkpoint": os.path.abspath(samples.checkpoint), "sha256": _sha256(samples.checkpoint),
               "members": samples.n_members, "channels_per_member": samples.n_channels,
-              "features": n_features, "samples": n_samples, "qualifying": {}, "selected": [],
+              "features": n_features, "samples": n_samples, "qualifying": {}, "most_consistent": {}, "selected": [],
               "episodes": [{k: v for k, v in e.items() if k != "image"} for e in samples.episodes], "_draw": []}
     for label, frame_key, frame_name in ((LABEL_GRIPPER, "T_gripper", "gripper (grip site)"),
                                          (LABEL_OBJECT, "T_object", f"object ({object_body})")):
         chosen, hit, mean_act, n_qual = select_features(a["labels"], a["activations"], label)
         result["qualifying"][LABEL_NAMES[label]] = n_qual
+        # the features most often on this label, qualifying or not: what a threshold hides
+        result["most_consistent"][LABEL_NAMES[label]] = [
+            {"feature": f"m{f // samples.n_channels}c{f % samples.n_channels}", "hit_fraction": float(hit[f]),
+             "mean_activation": float(mean_act[f])} for f in np.argsort(-hit, kind="stable")[:TOP_K]]
         for f in chosen:
             pts = a["points"][:, f]
             on = (a["labels"][:, f] == label) & np.all(np.isfinite(pts), axis=1)
@@ -510,6 +515,9 @@ def summary_markdown(summary: dict) -> str:
                      f"{counts['gripper']} on the gripper, {counts['object']} on the object"
                      + ("" if min(counts.values()) >= TOP_K else f" (fewer than {TOP_K} on some label: only those "
                         "that qualify are listed)")
+                     + "; most often on the gripper / object: "
+                     + " / ".join(", ".join(f"{c['feature']} {c['hit_fraction']:.2f}" for c in pol["most_consistent"][name])
+                                  for name in ("gripper", "object"))
                      + "; recording rule per episode: "
                      + ", ".join(f"{e['rule']}@{e['anchor']}" for e in pol["episodes"]) + ".")
     head = (f"# SSAM feature analysis: {summary['task']}\n\n{summary['episodes']} episodes x {summary['steps']} "
