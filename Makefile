@@ -22,6 +22,7 @@ quickstart: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-## bench: the speed benchmarks (ratios against stock robosuite, measured in the same run)
+## bench: the speed benchmarks (env steps against stock robosuite; evaluation, 1 vs 2 workers)
 bench: $(VENV)/.installed
 	$(PY) benchmarks/step_throughput.py
+	$(PY) benchmarks/eval_throughput.py
