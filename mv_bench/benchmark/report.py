@@ -295,13 +295,14 @@ def _outside_colour(policy: str, names: list) -> str:
     return _OUTSIDE_COLOURS[names.index(policy) % len(_OUTSIDE_COLOURS)]
 
 
-def _series(ax, x, mean, band, colour, style, text) -> None:
+def _series(ax, x, mean, band, colour, style, text, nudge: float = 0.0) -> None:
     """One curve with its 2σ band: a shaded band over two or more x values, error bars
-    (or a bare point without a band) at a single one."""
+    (or a bare point without a band) at a single one, moved sideways by the fraction
+    ``nudge`` of x so that equal points of several series stay visible."""
     x, mean = np.asarray(x, float), np.asarray(mean, float)
     band = np.array([np.nan if b is None else b for b in band], float)
     if len(x) == 1:
-        ax.errorbar(x, mean, yerr=None if np.isnan(band[0]) else band, color=colour, fmt="o", capsize=5,
+        ax.errorbar(x * (1.0 + nudge), mean, yerr=None if np.isnan(band[0]) else band, color=colour, fmt="o", capsize=5,
                     label=text)
         return
     ax.plot(x, mean, style, color=colour, marker="o", label=text)
@@ -323,8 +324,9 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
     names = sorted({w["policy"] for w in outside})
     fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views), 3.8), sharey=True, squeeze=False)
     demos = sorted({w["demos"] for w in rows})
+    policies = sorted({w["policy"] for w in rows}, key=_policy_order)
     for ax, view in zip(axes[0], views):
-        for policy in sorted({w["policy"] for w in rows}, key=_policy_order):
+        for i, policy in enumerate(policies):
             sel = sorted((w for w in rows if w["policy"] == policy and w["eval_view"] == view),
                          key=lambda w: w["demos"])
             if sel:
@@ -332,7 +334,8 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
                 one_seed = " (1 seed)" if all(w["seeds"] == 1 for w in sel) else ""
                 _series(ax, [w["demos"] for w in sel], [w["success_mean"] for w in sel],
                         [w["success_2sigma"] for w in sel], colour, "-",
-                        f"{_tex_label(policy)} in {_VIEW_TEX.get(view, view)}{one_seed}")
+                        f"{_tex_label(policy)} in {_VIEW_TEX.get(view, view)}{one_seed}",
+                        nudge=0.04 * (i - (len(policies) - 1) / 2))
         for w in outside:
             if w["eval_view"] == view:
                 where = "" if w["suite"] == suite else f" [{w['suite']}]"
