@@ -30,15 +30,9 @@ PER_EPISODE = ("episode_success", "episode_returns", "episode_steps", "episode_b
 
 def build_checkpoint(folder: str) -> str:
     """Collect the demos and train the checkpoint in ``folder``; returns its path."""
-    from mv_bench.compat import robomimic as compat
-    from mv_bench import training
     from mv_bench.data.collect import collect
     from mv_bench.training import train as T
 
-    # torch's compiler stack (triton, through torchvision) must be loaded before any MuJoCo
-    # EGL context exists in this process (collect builds one)
-    compat.apply()
-    training.register()
     data = os.path.join(folder, "door.hdf5")
     report = collect(TASK, VIEW, DEMOS, data, seed=0, workers=1, counts=(), progress=False)
     print(f"collected {report.demos} {TASK}/{VIEW} demos ({report.steps} steps, {report.seconds:.1f} s)")

@@ -20,8 +20,6 @@ compat.apply()
 
 from mv_bench import training  # noqa: E402
 
-# torch's compiler stack (triton, through torchvision) must be loaded before any MuJoCo
-# EGL context exists in this process
 training.register()
 
 from mv_bench.benchmark.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate  # noqa: E402

@@ -122,11 +122,9 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
                       env_seed=p["env_seed"], workers=p["workers"], env_kwargs=env_kwargs, video_dir=video_dir,
                       video_stem=job.id.replace("/", "_"), progress=progress, desc=job.id, lanes=p["lanes"])
     fields = {k: p[k] for k in ("policy", "train_view", "train_yaw_range", "demos", "seed", "eval_view", "yaw_range",
-                                "env_seed", "lanes")}
+                                "env_seed")}
     fields["policy_source"] = os.path.abspath(checkpoint)
-    fields.update({k: result[k] for k in ("episodes", "successes", "success_rate", "episode_success", "episode_returns",
-                                          "episode_steps", "episode_base_yaw", "mean_base_yaw")})
-    fields["videos"] = {k: os.path.relpath(v, paths.results) for k, v in result.get("videos", {}).items()}
+    fields.update(records.eval_result_fields(result, paths.results))
     return fields
 
 

@@ -58,6 +58,19 @@ KINDS = ("collect", "train", "eval")
 VERSIONED = ("mv_bench", "robosuite", "mujoco", "robomimic", "torch", "torchvision", "numpy")
 
 
+#: the fields of an eval record that come from ``mv_bench.benchmark.evaluate.evaluate``'s result
+EVAL_RESULT_FIELDS = ("episodes", "successes", "success_rate", "episode_success", "episode_returns", "episode_steps",
+                      "episode_base_yaw", "mean_base_yaw", "lanes")
+
+
+def eval_result_fields(result: dict, results_dir: str) -> dict:
+    """An evaluation's outcome as eval-record fields: :data:`EVAL_RESULT_FIELDS` and the
+    videos, their paths relative to ``results_dir``."""
+    fields = {k: result[k] for k in EVAL_RESULT_FIELDS}
+    fields["videos"] = {k: os.path.relpath(v, results_dir) for k, v in result.get("videos", {}).items()}
+    return fields
+
+
 class RecordError(Exception):
     """A record file that is not a readable mv_bench run record (one-line message)."""
 
@@ -186,5 +199,5 @@ def load_records(runs_dir: str, kind: str | None = None, suite: str | None = Non
     return records
 
 
-__all__ = ["SCHEMA", "KINDS", "RecordError", "versions", "hardware", "provenance", "make_record", "record_path",
+__all__ = ["SCHEMA", "KINDS", "EVAL_RESULT_FIELDS", "eval_result_fields", "RecordError", "versions", "hardware", "provenance", "make_record", "record_path",
            "write_record", "read_record", "load_records"]

@@ -98,9 +98,7 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
     fields = {"policy": name, "policy_source": spec, "train_view": None, "train_yaw_range": None, "demos": None,
               "seed": None, "eval_view": view, "yaw_range": list(yaw_range) if yaw_range is not None else None,
               "env_seed": env_seed}
-    fields.update({k: result[k] for k in ("episodes", "successes", "success_rate", "episode_success", "episode_returns",
-                                          "episode_steps", "episode_base_yaw", "mean_base_yaw")})
-    fields["videos"] = {k: os.path.relpath(v, results) for k, v in result.get("videos", {}).items()}
+    fields.update(records.eval_result_fields(result, results))
     record = records.make_record("eval", SUITE, job, task, config_hash, time.perf_counter() - start, **fields)
     records.write_record(path, record)
     record["_path"] = path
