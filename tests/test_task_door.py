@@ -8,6 +8,7 @@ import robosuite
 
 from robosuite.utils.transform_utils import quat2mat
 
+from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import cabinet
 from mv_bench.experts.door import DoorExpert
@@ -29,36 +30,12 @@ def env():
 
 
 def run_expert(env, mode="grasp", expert_seed=0):
-    obs = env.reset()
-    expert = DoorExpert(env, np.random.default_rng(expert_seed), mode=mode)
-    expert.reset(obs)
-    info, angles = {"success": False}, []
-    for _ in range(env.horizon):
-        action, _ = expert.act(obs)
-        obs, _, done, info = env.step(action)
-        angles.append(float(np.ravel(obs["door_angle"])[0]))
-        if done:
-            break
-    return info, np.array(angles), expert
+    return run_handle_expert(env, DoorExpert, "door_angle", mode, expert_seed)
 
 
 # --- building and spaces ----------------------------------------------------------------------
 def test_builds_in_both_views_with_identical_spaces():
-    specs = {}
-    for view in ("fixed", "multiview"):
-        e = make(view=view, seed=0)
-        assert isinstance(e, MVDoor)
-        obs = e.reset()
-        low, high = e.action_spec
-        specs[view] = (e.action_dim, low.tolist(), high.tolist(),
-                       {k: (np.shape(v), np.asarray(v).dtype) for k, v in obs.items()})
-        assert e.action_dim == 7 and e.horizon == 120
-        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
-        assert obs["basecam_depth"].shape == (48, 64, 1)
-        for key in ("handle_pos", "handle_quat", "door_angle", "base_pose"):
-            assert key in obs
-        e.close()
-    assert specs["fixed"] == specs["multiview"]
+    check_builds_in_both_views_with_identical_spaces("MVDoor", MVDoor, "door_angle")
 
 
 # --- scene geometry -----------------------------------------------------------------------------

@@ -8,6 +8,7 @@ import pytest
 import robosuite
 from robosuite.utils.transform_utils import quat2mat
 
+from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import cabinet
 from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
@@ -30,36 +31,12 @@ def env():
 
 
 def run_expert(env, mode="grasp", expert_seed=0):
-    obs = env.reset()
-    expert = DrawerExpert(env, np.random.default_rng(expert_seed), mode=mode)
-    expert.reset(obs)
-    info, openings = {"success": False}, []
-    for _ in range(env.horizon):
-        action, _ = expert.act(obs)
-        obs, _, done, info = env.step(action)
-        openings.append(float(np.ravel(obs["drawer_opening"])[0]))
-        if done:
-            break
-    return info, np.array(openings), expert
+    return run_handle_expert(env, DrawerExpert, "drawer_opening", mode, expert_seed)
 
 
 # --- building and spaces ----------------------------------------------------------------------
 def test_builds_in_both_views_with_identical_spaces():
-    specs = {}
-    for view in ("fixed", "multiview"):
-        e = make(view=view, seed=0)
-        assert isinstance(e, MVDrawer)
-        obs = e.reset()
-        low, high = e.action_spec
-        specs[view] = (e.action_dim, low.tolist(), high.tolist(),
-                       {k: (np.shape(v), np.asarray(v).dtype) for k, v in obs.items()})
-        assert e.action_dim == 7 and e.horizon == 120
-        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
-        assert obs["basecam_depth"].shape == (48, 64, 1)
-        for key in ("handle_pos", "handle_quat", "drawer_opening", "base_pose"):
-            assert key in obs
-        e.close()
-    assert specs["fixed"] == specs["multiview"]
+    check_builds_in_both_views_with_identical_spaces("MVDrawer", MVDrawer, "drawer_opening")
 
 
 # --- scene geometry -----------------------------------------------------------------------------
