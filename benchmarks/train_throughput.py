@@ -1,5 +1,6 @@
 """Training throughput of the paper's BC policy: one member, five sequential members, and the
-five-member ensemble trained as one batched model (``mv_bench.training.ensemble``).
+five-member ensemble trained as one batched model (``mv_bench.training.ensemble``), with
+its members batched by ``vmap`` and by ``loop``.
 
     python benchmarks/train_throughput.py [--device cpu|cuda] [--batch 64] [--steps 5] [--rounds 3]
 
@@ -11,13 +12,22 @@ backward, Adam.
 
 * one member: a plain robomimic ActorNetwork with its own Adam (a separate run);
 * five sequential: five such networks stepped one after another (five separate runs);
-* batched ensemble: one ``EnsembleActor`` of five, each member on its own batch.
+* batched ensemble (vmap / loop): one ``EnsembleActor`` of five, each member on its own
+  batch, one optimizer step; ``algo.ensemble.batching`` ``"vmap"`` (one grouped call) and
+  ``"loop"`` (the members in turn). ``mv-bench train``'s default, ``"auto"``, is the
+  loop on a CPU and vmap elsewhere; its ratio is the headline.
 
 samples/s counts member-samples (a batched step of 5 x 64 is 320). The modes are
 measured in interleaved rounds, in this one process; each mode's best round is reported
 (as ``timeit`` does: on a shared machine the slower rounds measure the other jobs), with
 the median beside it, and the ratio is taken between best rounds. Target: batched >= 3x
 five sequential.
+
+On a CPU the last line bounds what any batching can gain: a step's floating-point
+operations (counted by ``torch.utils.flop_counter``) at the rate five sequential members
+reach, against the rate of one large float32 matmul on the same threads, measured in the
+same run. Batching saves per-call overhead, not arithmetic, so where that ratio is near 1
+no scheme reaches 3x.
 """
 from __future__ import annotations
 
@@ -133,6 +143,7 @@ def main(argv=None):
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     data = synthetic_data(args.samples)
     trainer, singles, modalities = setup(args.members, args.batch, device, data)
+    actor = trainer.policy
     n, b = args.members, args.batch
     gen = torch.Generator().manual_seed(0)
 
@@ -147,11 +158,16 @@ def main(argv=None):
         for net, opt in singles:
             single_step(net, opt, data, idx_single(), modalities, device)
 
-    def batched():
-        trainer.step(torch.randint(0, args.samples, (n, b), generator=gen))
+    def batched(batching):
+        def step():
+            actor.batching = batching
+            trainer.step(torch.randint(0, args.samples, (n, b), generator=gen))
+        return step
 
-    modes = {"one member": (one, b), f"{n} sequential members": (sequential, n * b),
-             f"batched ensemble of {n}": (batched, n * b)}
+    seq_name = f"{n} sequential members"
+    batched_names = {mode: f"batched of {n}, {mode}" for mode in ("vmap", "loop")}
+    modes = {"one member": (one, b), seq_name: (sequential, n * b)}
+    modes.update({name: (batched(mode), n * b) for mode, name in batched_names.items()})
     for fn, _ in modes.values():
         for _ in range(args.warmup):
             fn()
@@ -165,10 +181,12 @@ def main(argv=None):
     best = {name: max(r) for name, r in rates.items()}
     median = {name: statistics.median(r) for name, r in rates.items()}
     cpu_best = {name: max(r) for name, r in cpu_rates.items()}
-    seq_name, bat_name = f"{n} sequential members", f"batched ensemble of {n}"
-    ratio = best[bat_name] / best[seq_name]
-    median_ratio = median[bat_name] / median[seq_name]
-    cpu_ratio = cpu_best[bat_name] / cpu_best[seq_name]
+    actor.batching = "auto"
+    auto = actor.resolved_batching()
+    ratios = {mode: best[name] / best[seq_name] for mode, name in batched_names.items()}
+    median_ratios = {mode: median[name] / median[seq_name] for mode, name in batched_names.items()}
+    cpu_ratios = {mode: cpu_best[name] / cpu_best[seq_name] for mode, name in batched_names.items()}
+    ceiling = compute_ceiling(singles[0], data, modalities, device, b, best[seq_name]) if device.type == "cpu" else None
 
     dev = torch.cuda.get_device_name(device) if device.type == "cuda" else \
         f"cpu ({torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
@@ -178,14 +196,47 @@ def main(argv=None):
     for name in modes:
         print(f"{name:28s}{best[name]:11.1f}{median[name]:10.1f}{cpu_best[name]:11.1f}   "
               + " ".join(f"{r:.1f}" for r in rates[name]))
-    print(f"speed-up of the batched ensemble over {n} sequential members: {ratio:.2f}x "
-          f"(medians: {median_ratio:.2f}x; per CPU-second: {cpu_ratio:.2f}x); target >= 3x")
+    for mode in batched_names:
+        print(f"speed-up of the batched ensemble ({mode}) over {n} sequential members: {ratios[mode]:.2f}x "
+              f"(medians: {median_ratios[mode]:.2f}x; per CPU-second: {cpu_ratios[mode]:.2f}x)")
+    print(f"mv-bench train's default on {device.type} (batching auto = {auto}): {ratios[auto]:.2f}x; target >= 3x")
+    if ceiling:
+        print(f"compute ceiling: {ceiling['mflop_per_sample']:.1f} MFLOP per member-sample (convolutions and "
+              f"matmuls, forward and backward); five sequential members run at {ceiling['achieved_gflops']:.0f} "
+              f"GFLOP/s, a {ceiling['matmul_size']}^2 matmul at {ceiling['matmul_gflops']:.0f} GFLOP/s: no batching "
+              f"can exceed {ceiling['max_ratio']:.2f}x here")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"device": dev, "batch": b, "members": n, "samples_per_s": best, "median_samples_per_s": median,
-                       "samples_per_cpu_s": cpu_best, "rounds": rates, "ratio": ratio, "median_ratio": median_ratio,
-                       "cpu_ratio": cpu_ratio}, f, indent=1)
+                       "samples_per_cpu_s": cpu_best, "rounds": rates, "ratios": ratios,
+                       "median_ratios": median_ratios, "cpu_ratios": cpu_ratios, "auto_batching": auto,
+                       "ratio": ratios[auto], "compute_ceiling": ceiling}, f, indent=1)
     return 0
+
+
+def compute_ceiling(single, data, modalities, device, batch, sequential_rate, size=2048, repeats=10):
+    """The most any batching can speed training up on this CPU: (peak matmul FLOP/s) /
+    (FLOP/s five sequential members achieve), with the step's FLOPs counted."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    net, opt = single
+    with FlopCounterMode(display=False) as counter:
+        single_step(net, opt, data, torch.arange(batch), modalities, device)
+    per_sample = counter.get_total_flops() / batch
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    for _ in range(3):
+        a @ b
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        best = min(best, time.perf_counter() - start)
+    matmul = 2 * size ** 3 * repeats / best
+    achieved = per_sample * sequential_rate
+    return {"mflop_per_sample": per_sample / 1e6, "achieved_gflops": achieved / 1e9, "matmul_gflops": matmul / 1e9,
+            "matmul_size": size, "max_ratio": matmul / achieved}
 
 
 if __name__ == "__main__":

@@ -429,7 +429,7 @@ def test_analysis_and_outputs_on_synthetic_samples(tmp_path):
 # --------------------------------------------------------------------------------------
 # per-member keypoints
 # --------------------------------------------------------------------------------------
-def test_reader_matches_the_policy_members_and_recording_refuses_vmap(checkpoints, door_env):
+def test_reader_matches_the_policy_members_and_recording_refuses_only_vmap(checkpoints, door_env):
     from mv_bench.training.policy import CheckpointPolicy
 
     pi_m, pi_f = (CheckpointPolicy(p) for p in checkpoints)
@@ -450,8 +450,15 @@ def test_reader_matches_the_policy_members_and_recording_refuses_vmap(checkpoint
         assert np.all((px >= 5.5) & (px <= [57.5, 41.5]))
     actor = pi_m.rollout_policy.policy.nets["policy"]
     batch = pi_m.rollout_policy._prepare_observation(pi_m.prepare(obs))
+    actor.batching = "vmap"
     with pytest.raises(RuntimeError, match="vmap"), E.record_soft_argmax(actor.template), torch.no_grad():
         actor(batch)
+    actor.batching = "loop"  # the members one by one: every pool call is recorded
+    feats = FT.SoftArgmaxReader(pi_m)(obs)
+    with E.record_soft_argmax(actor.template) as records, torch.no_grad():
+        actor(batch)
+    assert len(records) == 2
+    np.testing.assert_allclose(np.stack([r.keypoints[0].numpy() for r in records]), feats["keypoints"], atol=1e-5)
 
 
 # --------------------------------------------------------------------------------------

@@ -202,11 +202,13 @@ def test_ensemble_conv_vmap_rule_matches_per_member_convolutions():
 # --------------------------------------------------------------------------------------
 # ensemble
 # --------------------------------------------------------------------------------------
-def test_batched_ensemble_equals_its_members_and_keeps_them_independent():
+@pytest.mark.parametrize("batching", ["vmap", "loop"])
+def test_batched_ensemble_equals_its_members_and_keeps_them_independent(batching):
     from robomimic.algo import algo_factory
 
     algo = make_ensemble(3, seed=0)
     actor = algo.nets["policy"]
+    actor.batching = batching
     algo.set_eval()
     # every member is a robomimic ActorNetwork with its own weights
     config = quick_config(1)
@@ -233,6 +235,28 @@ def test_batched_ensemble_equals_its_members_and_keeps_them_independent():
         if p.grad is not None:
             assert p.grad[1:].abs().max() == 0, name
     assert any(p.grad is not None and p.grad[0].abs().max() > 0 for p in actor.parameters())
+
+
+def test_ensemble_batching_modes_give_the_same_training_step():
+    """vmap and the member loop: same outputs, same gradients, so the same trained model."""
+    actor = make_ensemble(3, seed=2).nets["policy"]
+    own = random_obs(5, lead=(3,), seed=3)
+    target = torch.rand(3, 5, 7)
+    assert actor.batching == "auto" and actor.resolved_batching() == "loop"  # on the CPU
+    results = {}
+    for mode in ("vmap", "loop"):
+        actor.batching = mode
+        actor.zero_grad()
+        out = actor(own, shared=False)
+        (out - target).square().sum().backward()
+        results[mode] = (out.detach(), {n: p.grad.clone() for n, p in actor.named_parameters() if p.grad is not None})
+    (out_v, grads_v), (out_l, grads_l) = results["vmap"], results["loop"]
+    torch.testing.assert_close(out_v, out_l, atol=1e-5, rtol=1e-4)
+    assert grads_v.keys() == grads_l.keys() and len(grads_v) == len(list(actor.parameters()))
+    for name in grads_v:
+        torch.testing.assert_close(grads_v[name], grads_l[name], atol=1e-4, rtol=1e-3, msg=name)
+    with pytest.raises(ValueError, match="batching must be one of"):
+        ENS.EnsembleActor([torch.nn.Linear(2, 2)] * 2, batching="grouped")
 
 
 def test_seed_fixes_initialisation_shuffles_and_resampled_demos(door_dataset):
@@ -324,7 +348,7 @@ def test_quick_training_lowers_the_loss_and_records_the_run(trained):
     assert all(len(r["valid_member_losses"]) == 2 for r in log) and log[-1]["spread"] > 0
     with open(os.path.join(trained, "config.json")) as f:
         config = json.load(f)
-    assert config["algo_name"] == "bc_ensemble" and config["algo"]["ensemble"]["n"] == 2
+    assert config["algo_name"] == "bc_ensemble" and config["algo"]["ensemble"] == {"n": 2, "batching": "auto"}
     assert config["observation"]["encoder"]["rgb"]["core_kwargs"]["backbone_kwargs"]["init"] == "orthogonal"
     ckpt = torch.load(summary["checkpoint"], map_location="cpu", weights_only=False)
     assert ckpt["algo_name"] == "bc_ensemble" and ckpt["env_metadata"]["env_name"] == "MVDoor"

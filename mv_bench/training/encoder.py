@@ -333,8 +333,8 @@ def record_soft_argmax(module: nn.Module):
     :class:`SoftArgmaxRecord`, in call order; the hooks are removed on exit.
 
     Only plain forward passes can be recorded: inside ``torch.func.vmap`` (the batched
-    ensemble's forward) the pools see batched tensors, which cannot leave the transform,
-    and the hook raises RuntimeError. Evaluate ensemble members one at a time instead
+    ensemble's forward with ``batching="vmap"``) the pools see batched tensors, which
+    cannot leave the transform, and the hook raises RuntimeError. Evaluate ensemble members one at a time instead
     (``torch.func.functional_call`` of ``EnsembleActor.template`` with one member's state).
     """
     from torch._C._functorch import is_batchedtensor

@@ -6,17 +6,30 @@ layer aside), and the policy's action is the members' mean.
 
 **Where the batching happens.** :class:`EnsembleActor` holds the members' parameters
 *stacked* (``torch.func.stack_module_state``: every parameter gets a leading member
-dimension) and evaluates all members in one call with ``torch.func.vmap`` over
-``torch.func.functional_call`` of one member network (a parameter-less template on the
-``meta`` device). Under ``vmap`` every convolution with per-member weights and per-member
-inputs becomes one grouped convolution (for ``MVPaperConv`` through
-:class:`~mv_bench.training.encoder.EnsembleConvReLU`'s own vmap rule, channels-last on
-CPU) and every linear layer one batched matmul, so the
-five members cost one forward/backward pass, one optimizer step (Adam is elementwise, so
-one Adam over the stacked parameters is exactly five independent Adams when the loss is
-the sum of the members' losses) and one Python trip through robomimic's network code.
-Members can take their own batches (``shared=False``, inputs with a leading member
-dimension; training) or one shared batch (``shared=True``; validation and rollouts).
+dimension), so that the ensemble is one module with one optimizer step (Adam is
+elementwise, so one Adam over the stacked parameters is exactly five independent Adams
+when the loss is the sum of the members' losses) and one Python trip through the
+trainer. Its forward pass evaluates the members in one of two ways
+(``algo.ensemble.batching``):
+
+* ``"vmap"``: one call of ``torch.func.vmap`` over ``torch.func.functional_call`` of one
+  member network (a parameter-less template on the ``meta`` device). Every convolution
+  with per-member weights and inputs becomes one grouped convolution (for
+  ``MVPaperConv`` through :class:`~mv_bench.training.encoder.EnsembleConvReLU`'s own
+  vmap rule) and every linear layer one batched matmul: one kernel launch per layer for
+  all members, which is what a GPU, where a step of this small network is bound by
+  launches, needs.
+* ``"loop"``: the same template called once per member on that member's slice of the
+  stacked parameters (one ``unbind`` per tensor, so gradients come back as one
+  ``stack``). On a CPU a step is bound by arithmetic, which batching cannot save, and
+  the five-times larger grouped tensors fall out of cache: ``benchmarks/
+  train_throughput.py`` measured vmap at 0.77x of five separate networks on 2 CPU cores
+  and the loop at 1.02x.
+* ``"auto"`` (the default): ``"loop"`` when the parameters are on the CPU, else ``"vmap"``.
+
+Both give the same outputs and gradients (to float rounding). Members can take their own
+batches (``shared=False``, inputs with a leading member dimension; training) or one shared
+batch (``shared=True``; validation and rollouts).
 
 **robomimic.** :class:`BCEnsembleConfig` (``algo_name: "bc_ensemble"``, robomimic's BC
 config plus ``algo.ensemble.n``) and :class:`BCEnsemble` (a ``BC`` whose ``policy`` net is
@@ -53,6 +66,8 @@ log = logging.getLogger(__name__)
 ALGO_NAME = "bc_ensemble"
 #: the paper's ensemble size
 DEFAULT_MEMBERS = 5
+#: ``algo.ensemble.batching`` values (module docstring)
+BATCHING_MODES = ("auto", "vmap", "loop")
 
 
 def member_seed(seed: int, member: int, stream: int = 0) -> int:
@@ -66,15 +81,20 @@ class EnsembleActor(nn.Module):
 
     Args:
         members: modules of identical structure (their own initialisations).
+        batching: how :meth:`forward` evaluates the members, one of :data:`BATCHING_MODES`
+            (module docstring).
 
     The stacked parameters are registered under the member network's parameter names
     with ``.`` replaced by ``/`` (``param_names`` maps them back); :meth:`member_state_dict`
     gives one member's ordinary state dict.
     """
 
-    def __init__(self, members):
+    def __init__(self, members, batching: str = "auto"):
         super().__init__()
+        if batching not in BATCHING_MODES:
+            raise ValueError(f"ensemble batching must be one of {', '.join(BATCHING_MODES)} (got {batching!r})")
         self.n = len(members)
+        self.batching = batching
         params, buffers = stack_module_state(list(members))
         self.param_names = list(params)
         self.buffer_names = list(buffers)
@@ -112,10 +132,25 @@ class EnsembleActor(nn.Module):
         stacked = self.stacked_state()
         return OrderedDict((k, stacked[name][member].detach().clone()) for k, name in self.state_names.items())
 
+    def resolved_batching(self) -> str:
+        """``"vmap"`` or ``"loop"``: what :meth:`forward` does on the parameters' device."""
+        if self.batching != "auto":
+            return self.batching
+        return "loop" if next(self.parameters()).device.type == "cpu" else "vmap"
+
     def forward(self, obs_dict, goal_dict=None, shared=True):
         """Every member's output: (n, B, ...). ``shared``: one batch for all members
         (tensors (B, ...)); else per-member batches (tensors (n, B, ...))."""
         template = self.template
+        if self.resolved_batching() == "loop":
+            state = {name: t.unbind(0) for name, t in self.stacked_state().items()}
+
+            def inputs(tensors, m):
+                return tensors if shared or tensors is None else {k: v[m] for k, v in tensors.items()}
+
+            return torch.stack([functional_call(template, {name: t[m] for name, t in state.items()},
+                                                (inputs(obs_dict, m),), {"goal_dict": inputs(goal_dict, m)})
+                                for m in range(self.n)])
 
         def member(state, obs, goal):
             return functional_call(template, state, (obs,), {"goal_dict": goal})
@@ -126,13 +161,15 @@ class EnsembleActor(nn.Module):
 
 
 class BCEnsembleConfig(BCConfig):
-    """robomimic's BC config plus ``algo.ensemble.n`` (registered as ``"bc_ensemble"``)."""
+    """robomimic's BC config plus ``algo.ensemble.n`` and ``algo.ensemble.batching``
+    (registered as ``"bc_ensemble"``)."""
 
     ALGO_NAME = ALGO_NAME
 
     def algo_config(self):
         super().algo_config()
         self.algo.ensemble.n = DEFAULT_MEMBERS
+        self.algo.ensemble.batching = "auto"
 
 
 @register_algo_factory_func(ALGO_NAME)
@@ -155,8 +192,9 @@ class BCEnsemble(BC):
 
     def _create_networks(self):
         self.nets = nn.ModuleDict()
-        self.nets["policy"] = EnsembleActor(build_members(self, self.algo_config.ensemble.n,
-                                                          self.global_config.train.seed))
+        ensemble = self.algo_config.ensemble
+        self.nets["policy"] = EnsembleActor(build_members(self, ensemble.n, self.global_config.train.seed),
+                                            batching=ensemble.batching)
         self.nets = self.nets.float().to(self.device)
 
     @property

@@ -2,7 +2,7 @@
 
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 \\
         [--seed 0] [--output DIR] [--ensemble 5] [--demos 200] [--resample-demos] \\
-        [--patience 30] [--init SOURCE] [--device cpu|cuda]
+        [--patience 30] [--init SOURCE] [--device cpu|cuda] [--batching auto|vmap|loop]
 
 The config is robomimic's ``config_factory("bc")`` JSON (``configs/bc_paper.json``); the
 same file trains with robomimic's own loop (``python -m mv_bench.robomimic train``). What
@@ -12,7 +12,10 @@ this trainer adds:
   (:class:`mv_bench.training.ensemble.EnsembleActor`): member m starts from its own
   initialisation (seed ``member_seed(seed, m, 0)``, orthogonal weights, the pretrained
   first layer shared) and draws its own shuffle of the training set every epoch
-  (``member_seed(seed, m, 1)``). ``--ensemble 1`` trains a single policy.
+  (``member_seed(seed, m, 1)``). ``--ensemble 1`` trains a single policy. ``--batching``
+  (``algo.ensemble.batching``) picks how the members' forward pass is batched: one
+  vmapped call (``vmap``, for GPUs) or a loop over members (``loop``, faster on CPUs);
+  ``auto``, the default, picks by device (:mod:`mv_bench.training.ensemble`).
 * **Early stopping**: per member, on its validation loss; a member's best weights are
   kept, and training stops when no member has improved for ``--patience`` (30) epochs,
   or after ``train.num_epochs`` (the paper: 200). The checkpoint holds every member's
@@ -112,9 +115,10 @@ def check_encoder_kwargs(ext: dict) -> None:
                 check(cls, kwargs.get(f"{part}_kwargs"), f"{where}.{part}_kwargs")
 
 
-def load_config(path: str, members: int, init: str | None = None):
+def load_config(path: str, members: int, init: str | None = None, batching: str = "auto"):
     """robomimic config from the bc JSON at ``path``: ``bc_ensemble`` (with
-    ``algo.ensemble.n = members``) when ``members > 1``, else ``bc``."""
+    ``algo.ensemble.n = members`` and ``algo.ensemble.batching = batching``) when
+    ``members > 1``, else ``bc``."""
     from robomimic.config import config_factory
 
     from mv_bench import training
@@ -148,6 +152,7 @@ def load_config(path: str, members: int, init: str | None = None):
         config.update({k: v for k, v in ext.items() if k != "algo_name"})
         if members > 1:
             config.algo.ensemble.n = members
+            config.algo.ensemble.batching = batching
     algo = config.algo
     for part in ("gaussian", "gmm", "vae", "rnn", "transformer"):
         if algo[part].enabled:
@@ -539,7 +544,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     log(f"{PROG}: {members} member(s), seed {seed}, {subset}: {len(train_demos)} train / {len(valid_demos)} "
         f"valid demos ({trainer.n_train} / {len(valid_split['actions'])} samples), batch {trainer.batch_size}, "
         f"{trainer.steps_per_epoch} steps/epoch, <= {config.train.num_epochs} epochs, patience {patience}, "
-        f"device {device}")
+        f"device {device}" + (f", batching {algo.nets['policy'].resolved_batching()}" if members > 1 else ""))
 
     with open(log_path, "w") as log_file:
         def log_epoch(record):
@@ -594,6 +599,9 @@ def add_arguments(parser) -> None:
                         help="first-layer init: torchvision[:arch], a .npy/.pth path, or orthogonal "
                              "(default: the config's)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available and train.cuda)")
+    parser.add_argument("--batching", default="auto", choices=("auto", "vmap", "loop"),
+                        help="how an ensemble's members are batched: vmap (one call; GPUs), loop (CPUs), or auto "
+                             "(by device; the default)")
 
 
 def run(args) -> int:
@@ -607,7 +615,7 @@ def run(args) -> int:
             raise TrainError("--demos must be at least 1")
         if not os.path.isfile(args.dataset):
             raise TrainError(f"dataset {args.dataset} does not exist")
-        config = load_config(args.config, args.ensemble, init=args.init)
+        config = load_config(args.config, args.ensemble, init=args.init, batching=args.batching)
         seed = config.train.seed if args.seed is None else args.seed
         output = args.output or os.path.join(config.train.output_dir, config.experiment.name, f"seed{seed}")
         train(config, args.dataset, output, seed, patience=args.patience, demos=args.demos,
