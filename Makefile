@@ -22,7 +22,9 @@ quickstart: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-## bench: the speed benchmarks (env steps against stock robosuite; evaluation, 1 vs 2 workers)
+## bench: the speed benchmarks (env steps against stock robosuite; evaluation, 1 vs 2 workers;
+## the batched ensemble's training against five separate networks)
 bench: $(VENV)/.installed
 	$(PY) benchmarks/step_throughput.py
 	$(PY) benchmarks/eval_throughput.py
+	$(PY) benchmarks/train_throughput.py
