@@ -5,12 +5,18 @@ robosuite, so ``robosuite.make("MVDoor", robots="MVPanda", view="multiview")`` w
 
 Headless rendering: when ``MUJOCO_GL`` is unset we default it to ``egl`` (Mesa's EGL
 works on machines without a display). Set it yourself before importing to override.
+robosuite picks its EGL device from ``CUDA_VISIBLE_DEVICES`` and fails when it is set
+to ``""`` (which is what Ray gives a task that asks for no GPU, and what ``mv-bench
+run`` gives its CPU jobs); there, unless ``MUJOCO_EGL_DEVICE_ID`` is set, we set it to 0:
+EGL device 0, which is what robosuite renders on when the variable is unset.
 """
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if os.environ.get("CUDA_VISIBLE_DEVICES") == "":
+        os.environ.setdefault("MUJOCO_EGL_DEVICE_ID", "0")
 
 __version__ = "0.1.0"
 

@@ -1,12 +1,18 @@
-"""Suites, their expansion into jobs, run records and the runner's plan (no simulation)."""
+"""Suites, their expansion into jobs, run records, the runner's plan and its GPU
+scheduling (no simulation)."""
+import concurrent.futures
 import json
 import os
+import sys
+import threading
+import time
 
 import pytest
 
 from mv_bench.benchmark import records
-from mv_bench.benchmark.jobs import Paths
-from mv_bench.benchmark.runner import RunError, plan
+from mv_bench.benchmark import runner
+from mv_bench.benchmark.jobs import Paths, train_device
+from mv_bench.benchmark.runner import GpuPool, RunError, plan, schedule, visible_gpus
 from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -61,9 +67,10 @@ def test_config_hash_follows_what_determines_a_result(tmp_path):
             assert base[job_id] == more_epochs[job_id]  # collection does not depend on training
         else:
             assert base[job_id] != more_epochs[job_id], job_id  # training and everything after it does
-    # the number of evaluation workers does not change a result
-    workers = {j.id: j.config_hash for j in expand(load_suite(suite_file(tmp_path, demo_counts=[10]), ["eval.workers=2"]))}
-    assert workers == base
+    # the number of evaluation workers does not change a result, nor where training runs
+    for resources in (["eval.workers=2"], ["train.gpus=0.25"]):
+        assert {j.id: j.config_hash for j in expand(load_suite(suite_file(tmp_path, demo_counts=[10]), resources))} \
+            == base, resources
 
 
 @pytest.mark.parametrize("fields, message", [
@@ -81,6 +88,12 @@ def test_bad_suites_are_one_line_errors(tmp_path, fields, message):
     with pytest.raises(SuiteError, match=None) as err:
         load_suite(suite_file(tmp_path, **fields))
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("value", ["2", "-0.5", "true", "\"half\""])
+def test_train_gpus_is_a_share_of_one_gpu(tmp_path, value):
+    with pytest.raises(SuiteError, match="train.gpus must be a number from 0 to 1"):
+        load_suite(suite_file(tmp_path), [f"train.gpus={value}"])
 
 
 def test_bad_suite_files(tmp_path):
@@ -155,3 +168,129 @@ def test_records_are_written_atomically_and_checked(tmp_path):
     foreign.unlink()
     assert [r["job"] for r in records.load_records(str(tmp_path / "runs"), kind="eval")] == ["eval/x"]
     assert records.load_records(str(tmp_path / "runs"), kind="train") == []
+
+
+# --------------------------------------------------------------------------------------
+# GPUs
+# --------------------------------------------------------------------------------------
+def test_train_jobs_take_their_gpu_share_and_train_on_cuda_only_then(tmp_path):
+    default = expand(load_suite(suite_file(tmp_path, demo_counts=[10])))
+    assert all(j.gpus == 0 for j in default)
+    assert {train_device(j) for j in default if j.kind == "train"} == {"cpu"}
+    shared = expand(load_suite(suite_file(tmp_path, demo_counts=[10]), ["train.gpus=0.25"]))
+    assert {j.kind: j.gpus for j in shared} == {"collect": 0, "train": 0.25, "eval": 0}
+    assert {train_device(j) for j in shared if j.kind == "train"} == {"cuda"}
+
+
+def test_gpu_pool_packs_shares_onto_the_emptiest_gpu():
+    pool = GpuPool(2)
+    assert [pool.take(0.5) for _ in range(4)] == [0, 1, 0, 1]
+    assert pool.take(0.5) is None  # both full
+    pool.give(1, 0.5)
+    assert pool.take(0.25) == 1 and pool.take(0.25) == 1 and pool.take(0.25) is None
+    tenths = GpuPool(1)
+    assert [tenths.take(0.1) for _ in range(10)] == [0] * 10 and tenths.take(0.1) is None  # exact, no rounding drift
+    assert GpuPool(0).take(0.1) is None
+
+
+def test_visible_gpus_follow_cuda_visible_devices():
+    assert visible_gpus({"CUDA_VISIBLE_DEVICES": "2,3"}) == ["2", "3"]
+    assert visible_gpus({"CUDA_VISIBLE_DEVICES": ""}) == []
+    assert visible_gpus({"CUDA_VISIBLE_DEVICES": "-1"}) == []
+    assert runner.local_gpu_ids(0) == []
+
+
+class FakeBackend:
+    """Runs nothing: a job 'takes' 50 ms; records which GPU each job got and how many GPU
+    jobs ran at once."""
+
+    def __init__(self):
+        self.gpus, self.lock, self.now, self.most = {}, threading.Lock(), 0, 0
+        self.pool = concurrent.futures.ThreadPoolExecutor(8)
+
+    def submit(self, job, gpu=None):
+        self.gpus[job.id] = gpu
+
+        def work():
+            with self.lock:
+                self.now += job.gpus > 0
+                self.most = max(self.most, self.now)
+            time.sleep(0.05)
+            with self.lock:
+                self.now -= job.gpus > 0
+            return job.id
+
+        return self.pool.submit(work)
+
+
+def test_schedule_never_puts_more_than_a_whole_gpu_of_jobs_on_a_gpu(tmp_path):
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], seeds=[1, 2, 3, 4], views=["multiview"]),
+                             ["train.gpus=0.5"]))
+    backend = FakeBackend()
+    outcome = schedule(jobs, set(), backend, cpus=8, gpus=1, progress=False)
+    assert sorted(outcome["done"]) == sorted(j.id for j in jobs) and not outcome["failed"]
+    assert backend.most == 2  # four half-GPU training jobs, two at a time
+    assert {backend.gpus[j.id] for j in jobs if j.kind == "train"} == {0}
+    assert {backend.gpus[j.id] for j in jobs if j.kind != "train"} == {None}
+    with pytest.raises(RunError, match="no GPU|none to give"):
+        schedule(jobs, set(), FakeBackend(), cpus=8, gpus=0, progress=False)
+
+
+def test_local_backend_shows_a_job_only_its_gpu(tmp_path, monkeypatch):
+    seen = []
+
+    class Proc:
+        def __init__(self, cmd, env, **kwargs):
+            seen.append(env["CUDA_VISIBLE_DEVICES"])
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(runner.subprocess, "Popen", Proc)
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"]), ["train.gpus=1"]))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    backend = runner.LocalBackend(paths, resume=False, cpus=2, gpus=["4", "7"])
+    backend.submit(jobs[1], 1).result()
+    backend.submit(jobs[0], None).result()
+    backend.shutdown()
+    assert seen == ["7", ""]
+
+
+def test_ray_backend_asks_ray_for_the_gpu_share(tmp_path):
+    asked = []
+
+    class Remote:
+        def options(self, **kwargs):
+            asked.append(kwargs)
+            return self
+
+        def remote(self, *args):
+            class Ref:
+                def future(self):
+                    f = concurrent.futures.Future()
+                    f.set_result({})
+                    return f
+            return Ref()
+
+    backend = runner.RayBackend.__new__(runner.RayBackend)  # no Ray started: only submit's options are checked
+    backend.remote, backend.paths, backend.resume = Remote(), Paths("t", str(tmp_path), str(tmp_path)), False
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"]), ["train.gpus=0.25"]))
+    for job in jobs[:2]:
+        backend.submit(job).result()
+    assert asked == [{"num_cpus": 1, "num_gpus": 0.0}, {"num_cpus": 1, "num_gpus": 0.25}]
+
+
+def test_run_without_gpus_refuses_gpu_training_in_one_line(tmp_path):
+    import subprocess
+
+    suite = suite_file(tmp_path, demo_counts=[10], views=["multiview"])
+    base = [sys.executable, "-m", "mv_bench.cli", "run", "--suite", suite, "--results", str(tmp_path / "r"),
+            "--work", str(tmp_path / "w"), "--set", "train.gpus=0.5"]
+    out = subprocess.run(base + ["--gpus", "0"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "train.gpus is 0.5 but this machine (the local backend) has no CUDA GPU" in out.stderr
+    assert not os.path.exists(tmp_path / "r" / "runs")
+    plan_ = subprocess.run(base + ["--gpus", "1", "--dry-run"], capture_output=True, text=True, timeout=300)
+    assert plan_.returncode == 0, plan_.stderr
+    assert f"to run on local ({os.cpu_count()} cores, 1 GPU)" in plan_.stdout
+    assert "train/door/multiview/10demos/seed1  (1 core, 0.5 GPU)" in plan_.stdout

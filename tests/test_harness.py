@@ -97,6 +97,8 @@ def test_smoke_run_records_and_report(smoke_run):
     for name in ("leaderboard.md", "leaderboard.csv", "index.html"):
         assert os.path.isfile(os.path.join(results, name)), name
     assert "π_m" in smoke_run["resumed"].stdout  # the leaderboard table is printed
+    trains = records.load_records(os.path.join(results, "runs"), kind="train", suite="smoke")
+    assert len(trains) == 2 and {r["device"] for r in trains} == {"cpu"}  # train.gpus is 0
 
 
 def test_ray_backend_gives_the_local_results(smoke_run, tmp_path):

@@ -151,3 +151,21 @@ def test_camera_intrinsics_and_pose_are_exposed():
     # the optical axis points at the camera target
     axis = mv_panda.CAMERA_TARGET_B - mv_panda.CAMERA_MOUNT_POS_B
     np.testing.assert_allclose(T_BC[:3, 2], axis / np.linalg.norm(axis), atol=1e-12)
+
+
+def test_renders_in_a_process_shown_no_gpu():
+    """Ray gives a task that asks for no GPU CUDA_VISIBLE_DEVICES="", from which robosuite
+    alone cannot pick an EGL device; importing mv_bench makes it render anyway."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import mv_bench, robosuite, numpy as np\n"
+            "env = robosuite.make('MVLift', robots='MVPanda', view='fixed', seed=0)\n"
+            "obs = env.reset()\n"
+            "print(obs['basecam_image'].shape, int(np.ptp(obs['basecam_image'])) > 0)\n")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_EGL_DEVICE_ID"}
+    env.update(CUDA_VISIBLE_DEVICES="", MUJOCO_GL="egl")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "(48, 64, 3) True"

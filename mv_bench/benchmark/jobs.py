@@ -83,6 +83,12 @@ def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
             "failures": report.failures, "steps": report.steps}
 
 
+def train_device(job: Job) -> str:
+    """Where a training job trains: ``"cuda"`` (the GPU its backend gave it) when it asks
+    for a GPU share, else ``"cpu"``, whatever the robomimic config's ``train.cuda`` says."""
+    return "cuda" if job.gpus > 0 else "cpu"
+
+
 def run_train(job: Job, paths: Paths, progress: bool) -> dict:
     import torch
 
@@ -99,10 +105,10 @@ def run_train(job: Job, paths: Paths, progress: bool) -> dict:
         json.dump(merged, f, indent=1)
     config = load_config(config_path, p["ensemble"], init=p["init"])
     summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
-                    demos=p["demos"], log=print if progress else (lambda *a: None))
+                    demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None))
     return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
             "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
-            "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"]}
+            "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"]}
 
 
 def run_eval(job: Job, paths: Paths, progress: bool) -> dict:

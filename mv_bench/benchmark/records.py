@@ -39,7 +39,8 @@ Common fields::
                   (either may be missing: no such episode)
 
 ``train`` records: ``train_view``, ``demos``, ``seed``, ``checkpoint``, ``epochs``,
-``best_epochs``, ``valid_loss``, ``members``. ``collect`` records: ``view``, ``dataset``,
+``best_epochs``, ``valid_loss``, ``members``, ``device`` (where it trained: ``"cpu"`` or
+``"cuda (<GPU name>)"``). ``collect`` records: ``view``, ``dataset``,
 ``demos``, ``attempts``, ``failures``.
 """
 from __future__ import annotations

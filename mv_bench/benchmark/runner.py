@@ -1,17 +1,22 @@
 """``mv-bench run``: expand a suite into jobs and run them, locally or on Ray.
 
     mv-bench run --suite configs/suites/quick.json [--resume] [--set KEY=VALUE] [--backend local|ray]
-                 [--address ADDR] [--cpus N] [--results results] [--work data/suites/<suite>]
+                 [--address ADDR] [--cpus N] [--gpus N] [--results results] [--work data/suites/<suite>]
                  [--dry-run] [--no-report]
 
 Jobs run as soon as the jobs they depend on have finished, as many at once as their
-``cpus`` fit in the machine's cores (``--cpus``, default all):
+``cpus`` fit in the machine's cores (``--cpus``, default all) and their ``gpus`` in its
+GPUs (``--gpus``, default: the CUDA GPUs this process sees). Training jobs take
+``train.gpus`` of one GPU each (0, the default: they train on the CPU; 0.25: four share
+a GPU); the other jobs run on the CPU:
 
 * **local** (default): each job is a fresh Python process (``python -m
   mv_bench.benchmark.runner``), its output in ``<work>/logs/<job>.log``; it writes its
-  own record. A job process dies with the runner (Linux ``PR_SET_PDEATHSIG``).
+  own record. A job process dies with the runner (Linux ``PR_SET_PDEATHSIG``). It sees
+  only the GPU it was given (``CUDA_VISIBLE_DEVICES``), or none.
 * **ray** (``pip install -e .[ray]``): each job is a Ray task with ``num_cpus`` = its
-  cores, in a worker process of its own (``max_calls=1``); the driver writes the records.
+  cores and ``num_gpus`` = its GPU share (Ray hides GPUs from a task that asks for
+  none), in a worker process of its own (``max_calls=1``); the driver writes the records.
   ``--address`` joins a running cluster (``ray start --head`` there); without it a local
   Ray instance is started. On a cluster, ``--work`` must be a folder every node sees
   (datasets and checkpoints pass between jobs through it) and mv_bench must be installed
@@ -91,7 +96,51 @@ def plan(jobs: list, paths: Paths, resume: bool) -> tuple:
 
 
 # --------------------------------------------------------------------------------------
-# backends: submit(job) -> concurrent.futures.Future of the job's record path
+# GPUs
+# --------------------------------------------------------------------------------------
+def visible_gpus(environ=None) -> list:
+    """The CUDA devices this process may use, as ``CUDA_VISIBLE_DEVICES`` entries: that
+    variable's entries where it is set, else one per GPU ``nvidia-smi -L`` lists, else
+    none. (No CUDA context is made: the runner itself never uses a GPU.)"""
+    environ = os.environ if environ is None else environ
+    if "CUDA_VISIBLE_DEVICES" in environ:
+        return [d.strip() for d in environ["CUDA_VISIBLE_DEVICES"].split(",") if d.strip() and d.strip() != "-1"]
+    try:
+        out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return [str(i) for i, line in enumerate(l for l in out.splitlines() if l.startswith("GPU "))]
+
+
+class GpuPool:
+    """Shares of ``count`` GPUs, handed out to jobs: :meth:`take` gives a job with share
+    ``g`` (0 < g <= 1) the index of the GPU with the most left (the lowest index among
+    equals), or None when no GPU has ``g`` left; :meth:`give` returns it. Shares are
+    counted in thousandths, so that four quarters fill a GPU exactly."""
+
+    UNIT = 1000
+
+    def __init__(self, count: int):
+        self.free = [self.UNIT] * int(count)
+
+    def _units(self, share: float) -> int:
+        return round(share * self.UNIT)
+
+    def take(self, share: float):
+        need = self._units(share)
+        if not self.free or max(self.free) < need:
+            return None
+        index = max(range(len(self.free)), key=lambda i: (self.free[i], -i))
+        self.free[index] -= need
+        return index
+
+    def give(self, index: int, share: float) -> None:
+        self.free[index] += self._units(share)
+
+
+# --------------------------------------------------------------------------------------
+# backends: submit(job, gpu) -> concurrent.futures.Future of the job's record path; gpu is
+# the GpuPool index the scheduler gave the job (None: no GPU)
 # --------------------------------------------------------------------------------------
 def _die_with_parent() -> None:
     """preexec_fn: ask Linux to SIGKILL this child when the runner dies."""
@@ -106,8 +155,9 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, paths: Paths, resume: bool, cpus: int):
+    def __init__(self, paths: Paths, resume: bool, cpus: int, gpus: list):
         self.paths, self.resume, self.cpus = paths, resume, cpus
+        self.gpus = list(gpus)  # CUDA_VISIBLE_DEVICES entry of each GpuPool index
         self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, cpus))
         self.procs = set()
         self.lock = threading.Lock()
@@ -115,12 +165,13 @@ class LocalBackend:
     def log_path(self, job: Job) -> str:
         return os.path.join(self.paths.work, "logs", job.id.replace("/", "_") + ".log")
 
-    def _run(self, job: Job) -> str:
+    def _run(self, job: Job, gpu) -> str:
         log = self.log_path(job)
         os.makedirs(os.path.dirname(log), exist_ok=True)
         cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
                "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
-        env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus))
+        env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus),
+                   CUDA_VISIBLE_DEVICES="" if gpu is None else self.gpus[gpu])
         with open(log, "w") as out:
             proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
@@ -133,8 +184,8 @@ class LocalBackend:
             raise RuntimeError(f"{job.id} failed (exit {rc}); see {log}: {_last_line(log)}")
         return self.paths.record(job)
 
-    def submit(self, job: Job) -> concurrent.futures.Future:
-        return self.pool.submit(self._run, job)
+    def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
+        return self.pool.submit(self._run, job, gpu)
 
     def shutdown(self) -> None:
         with self.lock:
@@ -170,7 +221,7 @@ class RayBackend:
 
     name = "ray"
 
-    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int):
+    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int, gpus: int | None = None):
         try:
             import ray
         except ImportError:
@@ -179,11 +230,18 @@ class RayBackend:
         self.started = not ray.is_initialized()
         if self.started:
             kwargs = {"address": address} if address else {"num_cpus": cpus, "include_dashboard": False}
+            if gpus is not None and not address:
+                kwargs["num_gpus"] = gpus
             ray.init(log_to_driver=False, configure_logging=False, **kwargs)
         self.remote = ray.remote(max_calls=1)(_ray_job)
 
-    def submit(self, job: Job) -> concurrent.futures.Future:
-        ref = self.remote.options(num_cpus=job.cpus).remote(job.to_dict(), self.paths.to_dict(), self.resume)
+    def gpu_count(self) -> int:
+        """The GPUs of the Ray cluster (Ray places GPU jobs itself)."""
+        return int(self.ray.cluster_resources().get("GPU", 0))
+
+    def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
+        ref = self.remote.options(num_cpus=job.cpus, num_gpus=job.gpus).remote(job.to_dict(), self.paths.to_dict(),
+                                                                                self.resume)
         done = concurrent.futures.Future()
 
         def finish(source):
@@ -206,12 +264,17 @@ class RayBackend:
 # --------------------------------------------------------------------------------------
 # scheduling
 # --------------------------------------------------------------------------------------
-def schedule(todo: list, finished: set, backend, cpus: int, progress: bool = True) -> dict:
-    """Run ``todo`` on ``backend``: a job starts when its dependencies are finished and
-    its cores fit in ``cpus`` (a job wider than ``cpus`` runs alone). Returns {"done":
-    [ids], "failed": {id: message}, "skipped": [ids whose dependency failed]}."""
+def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progress: bool = True) -> dict:
+    """Run ``todo`` on ``backend``: a job starts when its dependencies are finished, its
+    cores fit in ``cpus`` (a job wider than ``cpus`` runs alone) and its GPU share fits on
+    one of ``gpus`` GPUs (:class:`GpuPool`). Returns {"done": [ids], "failed": {id:
+    message}, "skipped": [ids whose dependency failed]}."""
     from tqdm import tqdm
 
+    if any(job.gpus > 0 for job in todo) and gpus < 1:
+        raise RunError("jobs ask for GPUs (train.gpus) but there are none to give them")
+    pool = GpuPool(gpus)
+    assigned = {}
     done, failed, skipped = set(finished), {}, []
     bars = {}
     for i, kind in enumerate(KINDS):
@@ -228,8 +291,12 @@ def schedule(todo: list, finished: set, backend, cpus: int, progress: bool = Tru
                     bars[job.kind].update(1)
                     continue
                 if all(dep in done for dep in job.deps) and (job.cpus <= free or not running):
+                    gpu = pool.take(job.gpus) if job.gpus > 0 else None
+                    if job.gpus > 0 and gpu is None:
+                        continue
                     waiting.remove(job)
-                    running[backend.submit(job)] = job
+                    future = backend.submit(job, gpu)
+                    running[future], assigned[future] = job, gpu
                     free -= job.cpus
             if not running:
                 if waiting:
@@ -237,8 +304,10 @@ def schedule(todo: list, finished: set, backend, cpus: int, progress: bool = Tru
                 continue
             finished_now, _ = concurrent.futures.wait(list(running), return_when=concurrent.futures.FIRST_COMPLETED)
             for future in finished_now:
-                job = running.pop(future)
+                job, gpu = running.pop(future), assigned.pop(future)
                 free += job.cpus
+                if gpu is not None:
+                    pool.give(gpu, job.gpus)
                 try:
                     future.result()
                     done.add(job.id)
@@ -261,6 +330,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run (default local)")
     parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: start one)")
     parser.add_argument("--cpus", type=int, default=None, help="cores to use (default: all of this machine's)")
+    parser.add_argument("--gpus", type=int, default=None,
+                        help="GPUs to use (default: the CUDA GPUs this process sees; with --backend ray, the cluster's)")
     parser.add_argument("--results", default="results", help="results folder: records in RESULTS/runs (results)")
     parser.add_argument("--work", default=None, help="datasets, checkpoints and logs (default data/suites/<suite>)")
     parser.add_argument("--dry-run", action="store_true", help="print the jobs and what would run, run nothing")
@@ -280,26 +351,44 @@ def run(args) -> int:
             raise RunError("--address needs --backend ray")
         paths = Paths(suite=suite.name, work=os.path.abspath(args.work or os.path.join("data", "suites", suite.name)),
                       results=os.path.abspath(args.results))
+        if args.gpus is not None and args.gpus < 0:
+            raise RunError("--gpus must be at least 0")
         jobs = expand(suite)
         todo, finished = plan(jobs, paths, args.resume)
+        gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
+        if args.backend == "local":
+            _check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
     except (SuiteError, RunError, records.RecordError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     counts = count_jobs(jobs)
+    where = f"{cpus} cores" + (f", {len(gpu_ids)} GPU{'s' if len(gpu_ids) != 1 else ''}" if gpu_ids else "")
     print(f"{PROG}: suite {suite.name}: " + ", ".join(f"{n} {k}" for k, n in counts.items())
-          + f" jobs; {len(finished)} finished, {len(todo)} to run on {args.backend} ({cpus} cores)")
+          + f" jobs; {len(finished)} finished, {len(todo)} to run on {args.backend} ({where})")
     if args.dry_run:
         for job in todo:
-            print(f"  {job.id}  ({job.cpus} core{'s' if job.cpus > 1 else ''})")
+            print(f"  {job.id}  ({job.cpus} core{'s' if job.cpus > 1 else ''}"
+                  + (f", {job.gpus:g} GPU" if job.gpus else "") + ")")
         return 0
     try:
-        backend = LocalBackend(paths, args.resume, cpus) if args.backend == "local" else \
-            RayBackend(paths, args.resume, args.address, cpus)
+        if args.backend == "local":
+            backend, gpus = LocalBackend(paths, args.resume, cpus, gpu_ids), len(gpu_ids)
+        else:
+            backend = RayBackend(paths, args.resume, args.address, cpus, args.gpus)
+            gpus = backend.gpu_count()
+            try:
+                _check_gpus(todo, gpus, "the Ray cluster")
+            except RunError:
+                backend.shutdown()
+                raise
     except RunError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
+    if gpus and any(job.kind == "train" and not job.gpus for job in todo):
+        print(f"{PROG}: note: {gpus} GPU{'s' if gpus != 1 else ''} here, but train.gpus is 0: training runs on the "
+              f"CPU (--set train.gpus=0.25 puts four training jobs on each GPU)")
     try:
-        outcome = schedule(todo, finished, backend, cpus, progress=not args.quiet)
+        outcome = schedule(todo, finished, backend, cpus, gpus=gpus, progress=not args.quiet)
     finally:
         backend.shutdown()
     if not args.no_report:
@@ -315,6 +404,23 @@ def run(args) -> int:
     for job_id, message in outcome["failed"].items():
         print(f"{PROG}: failed: {message}", file=sys.stderr)
     return 1 if outcome["failed"] or outcome["skipped"] else 0
+
+
+def local_gpu_ids(requested: int | None) -> list:
+    """The ``CUDA_VISIBLE_DEVICES`` entries the local backend hands out: the visible GPUs
+    (:func:`visible_gpus`), or the first ``requested`` of them (``--gpus``; where more are
+    asked for than are seen, devices 0 to requested - 1)."""
+    seen = visible_gpus()
+    if requested is None:
+        return seen
+    return seen[:requested] if requested <= len(seen) else [str(i) for i in range(requested)]
+
+
+def _check_gpus(todo: list, gpus: int, where: str) -> None:
+    share = max((job.gpus for job in todo), default=0)
+    if share > 0 and gpus < 1:
+        raise RunError(f"train.gpus is {share:g} but {where} has no CUDA GPU; set train.gpus to 0 to train on the "
+                       f"CPU, or run where there are GPUs")
 
 
 def _job_main(argv=None) -> int:

@@ -11,9 +11,11 @@ A suite file (``configs/suites/quick.json``) names only what differs from
     demo_counts   training set sizes (demos); a dataset holds max(demo_counts) demos
     seeds         training seeds (each fixes shuffles and initialisation)
     collect       {seed, dart_sigma, workers}: expert collection (mv_bench.data.collect)
-    train         {config, ensemble, patience, init, overrides}: ``config`` is a robomimic
-                  BC config JSON, relative to the suite file; ``overrides`` a nested dict
-                  merged into it (e.g. {"train": {"num_epochs": 40}})
+    train         {config, ensemble, patience, init, overrides, gpus}: ``config`` is a
+                  robomimic BC config JSON, relative to the suite file; ``overrides`` a
+                  nested dict merged into it (e.g. {"train": {"num_epochs": 40}});
+                  ``gpus`` the share of one CUDA GPU each training job takes (0: train on
+                  the CPU; 0.25: four jobs share a GPU; at most 1)
     eval          {episodes, env_seed, workers, lanes, videos}: every policy sees the same
                   ``episodes`` initial conditions, reset seeds episode_seeds(env_seed);
                   ``lanes`` envs are stepped together, their observations one batch for
@@ -46,7 +48,8 @@ DEFAULTS = {
     "demo_counts": [200],
     "seeds": [1],
     "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
-    "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {}},
+    "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {},
+              "gpus": 0},
     "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": 8, "videos": True},
     "ood": None,
 }
@@ -62,7 +65,8 @@ class SuiteError(Exception):
 class Job:
     """One unit of work. ``id`` is unique in the suite and names its record
     (``<runs>/<suite>/<id>.json``); ``params`` are what the executor needs; ``deps`` the
-    ids of the jobs whose outputs it reads; ``cpus`` the cores it occupies."""
+    ids of the jobs whose outputs it reads; ``cpus`` the cores it occupies, ``gpus`` the
+    share of one GPU (0 to 1; a job with 0 runs on the CPU and sees no GPU)."""
 
     id: str
     kind: str
@@ -70,6 +74,7 @@ class Job:
     params: dict
     deps: list
     cpus: int = 1
+    gpus: float = 0.0
     config_hash: str = ""
 
     def to_dict(self) -> dict:
@@ -167,6 +172,9 @@ def load_suite(path: str, overrides=()) -> Suite:
     _positive_ints(path, "eval.episodes", [spec["eval"]["episodes"]])
     if not spec["seeds"] or not all(isinstance(s, int) for s in spec["seeds"]):
         raise SuiteError(f"{path}: 'seeds' must be a non-empty list of integers")
+    gpus = spec["train"]["gpus"]
+    if isinstance(gpus, bool) or not isinstance(gpus, (int, float)) or not 0 <= gpus <= 1:
+        raise SuiteError(f"{path}: train.gpus must be a number from 0 to 1 (a share of one GPU), got {gpus!r}")
     if spec["eval"]["env_seed"] == spec["collect"]["seed"]:
         raise SuiteError(f"{path}: eval.env_seed equals collect.seed: policies would be scored on training scenes")
     ood = spec["ood"]
@@ -227,7 +235,7 @@ def expand(suite: Suite) -> list:
                                "patience": train["patience"], "init": train["init"], "overrides": train["overrides"],
                                "config": suite.train_config_path()}
                     tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
-                               params=tparams, deps=[cjob.id], cpus=1)
+                               params=tparams, deps=[cjob.id], cpus=1, gpus=float(train["gpus"]))
                     tjob.config_hash = _hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
                                               **{k: v for k, v in tparams.items() if k != "config"}})
                     jobs.append(tjob)

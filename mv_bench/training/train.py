@@ -567,6 +567,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
         "valid_loss": float(np.mean(final["member_losses"])), "valid_ensemble_loss": final["ensemble_loss"],
         "valid_spread": final["spread"], "first_train_loss": result["history"][0]["train_loss"],
         "last_train_loss": result["history"][-1]["train_loss"], "dataset": os.path.abspath(dataset),
+        "device": str(device) if device.type != "cuda" else f"cuda ({torch.cuda.get_device_name(device)})",
         "checkpoint": os.path.abspath(os.path.join(output, "model_best.pth")),
     }
     save_checkpoint(summary["checkpoint"], algo, config, env_meta, shape_meta, summary)
