@@ -337,6 +337,68 @@ def test_max_epochs_bounds_training():
 # --------------------------------------------------------------------------------------
 # mv-bench train, checkpoints, rollouts
 # --------------------------------------------------------------------------------------
+def flat_tensors(tree, prefix=""):
+    """{dotted key: tensor} of a nested dict of tensors."""
+    out = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(flat_tensors(v, f"{prefix}{k}."))
+        elif isinstance(v, torch.Tensor):
+            out[prefix + k] = v
+    return out
+
+
+def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_dataset, tmp_path, capsys):
+    with open(QUICK) as f:
+        spec = json.load(f)
+    spec["train"]["num_epochs"] = 4
+    config_path = tmp_path / "bc_4_epochs.json"
+    config_path.write_text(json.dumps(spec))
+    quiet = lambda *a: None  # noqa: E731
+
+    def run(out, **kw):
+        return T.train(T.load_config(str(config_path), 2), door_dataset, str(out), 0, device="cpu", **kw)
+
+    full = run(tmp_path / "full", log=quiet)
+
+    class Killed(Exception):
+        pass
+
+    def killed_after_epoch_2(message):
+        if message.startswith("epoch    2"):
+            raise Killed
+
+    cut = tmp_path / "cut"
+    with pytest.raises(Killed):
+        run(cut, log=killed_after_epoch_2)
+    assert (cut / "resume.pth").exists() and not (cut / "model_best.pth").exists()
+    cli = ["--config", str(config_path), "--dataset", door_dataset, "--ensemble", "2", "--seed", "0",
+           "--output", str(cut), "--device", "cpu"]
+    capsys.readouterr()
+    assert T.main(cli) == 2  # an unfinished run is not overwritten by accident
+    err = capsys.readouterr().err
+    assert "holds an unfinished run (resume.pth): pass --resume" in err and len(err.strip().splitlines()) == 1
+    assert T.main(cli + ["--resume"]) == 0
+    assert "resumed after epoch 2" in capsys.readouterr().out
+    with open(cut / "summary.json") as f:
+        resumed = json.load(f)
+    assert resumed["resumed_after_epoch"] == 2 and not (cut / "resume.pth").exists()
+    for key in ("epochs", "best_epochs", "best_valid_losses", "valid_loss", "last_train_loss"):
+        assert resumed[key] == full[key], key
+    a, b = (flat_tensors(torch.load(d / "model_best.pth", weights_only=False)["model"]) for d in (cut, tmp_path / "full"))
+    assert a and a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # bit for bit
+    logs = [[json.loads(line) for line in open(d / "log.jsonl")] for d in (cut, tmp_path / "full")]
+    assert [r["epoch"] for r in logs[0]] == [1, 2, 3, 4]
+    assert [r["valid_member_losses"] for r in logs[0]] == [r["valid_member_losses"] for r in logs[1]]
+    # a finished run is not redone
+    mtime = os.stat(cut / "model_best.pth").st_mtime_ns
+    assert T.main(cli + ["--resume"]) == 0 and "finished; nothing to do" in capsys.readouterr().out
+    assert os.stat(cut / "model_best.pth").st_mtime_ns == mtime
+    # a saved state of other settings is refused
+    (cut / "resume.pth").write_bytes(b"not a state")
+    assert T.main(cli + ["--resume"]) == 2 and "cannot read the saved training state" in capsys.readouterr().err
+
+
 def test_quick_training_lowers_the_loss_and_records_the_run(trained):
     with open(os.path.join(trained, "summary.json")) as f:
         summary = json.load(f)

@@ -89,7 +89,7 @@ def train_device(job: Job) -> str:
     return "cuda" if job.gpus > 0 else "cpu"
 
 
-def run_train(job: Job, paths: Paths, progress: bool) -> dict:
+def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     import torch
 
     from mv_bench.training.train import load_config, train
@@ -105,7 +105,8 @@ def run_train(job: Job, paths: Paths, progress: bool) -> dict:
         json.dump(merged, f, indent=1)
     config = load_config(config_path, p["ensemble"], init=p["init"])
     summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
-                    demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None))
+                    demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None),
+                    resume=resume)
     return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
             "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
             "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"]}
@@ -140,7 +141,7 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
     if job.kind == "collect":
         fields = run_collect(job, paths, resume, progress)
     elif job.kind == "train":
-        fields = run_train(job, paths, progress)
+        fields = run_train(job, paths, resume, progress)
     elif job.kind == "eval":
         fields = run_eval(job, paths, progress)
     else:

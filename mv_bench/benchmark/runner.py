@@ -24,8 +24,9 @@ a GPU); the other jobs run on the CPU:
 
 A job whose record exists (same config hash) is finished and is never redone: ``--resume``
 continues a run that was stopped at any point (a half-collected dataset continues from
-its ``.parts``). Without ``--resume``, existing records of the suite are an error, so
-that a second run never mixes with or overwrites the first. A finished collect or train
+its ``.parts``, a half-trained policy from its last finished epoch). Without
+``--resume``, existing records of the suite are an error, so that a second run never
+mixes with or overwrites the first. A finished collect or train
 job is only run again when its dataset or checkpoint is gone and a job still to run
 needs it. A record made under other settings (another config hash) is an error: move it
 away or use another ``--results``.

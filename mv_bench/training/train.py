@@ -2,7 +2,7 @@
 
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 \\
         [--seed 0] [--output DIR] [--ensemble 5] [--demos 200] [--resample-demos] \\
-        [--patience 30] [--init SOURCE] [--device cpu|cuda] [--batching auto|vmap|loop]
+        [--patience 30] [--init SOURCE] [--device cpu|cuda] [--batching auto|vmap|loop] [--resume]
 
 The config is robomimic's ``config_factory("bc")`` JSON (``configs/bc_paper.json``); the
 same file trains with robomimic's own loop (``python -m mv_bench.robomimic train``). What
@@ -28,6 +28,11 @@ this trainer adds:
   ``N_demos_train`` / ``N_demos_valid`` (``--demos N``, or the config's
   ``train.hdf5_filter_key`` / ``hdf5_validation_filter_key``): nested subsets fixed when
   the dataset was collected, the same for every training seed.
+* **Resuming** (``--resume``): after every epoch the whole training state is saved to
+  ``DIR/resume.pth`` (:class:`TrainState`), so a run that was stopped goes on from its
+  last finished epoch and ends with the weights an uninterrupted run would have had
+  (bit for bit on the same machine). Without ``--resume`` a folder with an unfinished
+  run is an error; a finished run is not redone.
 * **Checkpoints** robomimic can load: ``DIR/model_best.pth``, written with robomimic's
   checkpoint layout; algo ``bc`` for a single policy, ``bc_ensemble`` for an ensemble
   (``python -m mv_bench.robomimic run_trained_agent --agent DIR/model_best.pth`` rolls
@@ -48,6 +53,7 @@ and exit 2.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import random
@@ -409,15 +415,27 @@ class BestWeights:
         self.module.load_state_dict(self.state)
 
 
-def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int, members: int, log=None):
+def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int, members: int, log=None,
+        start=None, epoch_done=None, progress: bool = False):
     """The training loop: ``train_epoch(epoch) -> train loss``, ``validate(epoch) ->
     {"member_losses": (n,), ...}``; keeps each member's best weights in ``best``, stops
-    early (:class:`EarlyStopping`), restores the best weights. Returns a summary dict."""
+    early (:class:`EarlyStopping`), restores the best weights. Returns a summary dict.
+
+    ``start``: the loop's state after an earlier run's last finished epoch
+    (``{"epoch", "best", "best_epoch", "history"}``, as ``epoch_done`` receives it), to go
+    on from; ``epoch_done(state)`` is called after every epoch, before ``log``.
+    ``progress``: a tqdm bar over the epochs (shown on a terminal)."""
+    from tqdm import tqdm
+
     stopper = EarlyStopping(patience, members)
-    history = []
-    epoch = 0
-    for epoch in range(1, max_epochs + 1):
-        start = time.perf_counter()
+    history, epoch = [], 0
+    if start is not None:
+        epoch, history = start["epoch"], list(start["history"])
+        stopper.best, stopper.best_epoch = np.array(start["best"], dtype=float), np.array(start["best_epoch"], dtype=int)
+        stopper.epoch = epoch
+    bar = tqdm(total=max_epochs, initial=epoch, desc="epochs", unit="epoch", disable=None if progress else True)
+    for epoch in range(epoch + 1, max_epochs + 1) if not stopper.done else ():
+        start_time = time.perf_counter()
         train_loss = train_epoch(epoch)
         result = validate(epoch)
         improved = stopper.update(epoch, result["member_losses"])
@@ -426,12 +444,18 @@ def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int
                   "valid_loss": float(np.mean(result["member_losses"])),
                   "valid_member_losses": [float(x) for x in np.atleast_1d(result["member_losses"])],
                   **{k: float(v) for k, v in result.items() if k != "member_losses"},
-                  "improved": [bool(x) for x in improved], "seconds": time.perf_counter() - start}
+                  "improved": [bool(x) for x in improved], "seconds": time.perf_counter() - start_time}
         history.append(record)
+        if epoch_done is not None:
+            epoch_done({"epoch": epoch, "best": stopper.best.tolist(), "best_epoch": stopper.best_epoch.tolist(),
+                        "history": history})
         if log is not None:
             log(record)
+        bar.update(1)
+        bar.set_postfix(valid=f"{record['valid_loss']:.4f}")
         if stopper.done:
             break
+    bar.close()
     best.restore()
     return {"epochs": epoch, "stopped_early": stopper.done, "best_epochs": stopper.best_epoch.tolist(),
             "best_valid_losses": stopper.best.tolist(), "history": history}
@@ -496,10 +520,79 @@ def build_algo(config, shape_meta, device):
         raise TrainError(str(err)) from None
 
 
+def run_fingerprint(config, train_demos, valid_demos, patience: int) -> str:
+    """What makes two runs the same run (a saved state of one continues the other): the
+    full config (seed, dataset and output paths included), the demo split, the patience."""
+    text = json.dumps({"config": json.loads(config.dump()), "train_demos": list(train_demos),
+                       "valid_demos": list(valid_demos), "patience": patience}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class TrainState:
+    """``DIR/resume.pth``: everything a run needs to go on after its last finished epoch
+    as if it had not stopped: the stacked parameters, the optimizer's state, each member's
+    best weights, the early-stopping counters and history, and every random generator
+    (the members' shuffles, torch's, numpy's and Python's). Written atomically after
+    every epoch; removed when the run has finished."""
+
+    FILE = "resume.pth"
+
+    def __init__(self, output: str, fingerprint: str, trainer, best: BestWeights):
+        self.path = os.path.join(output, self.FILE)
+        self.fingerprint, self.trainer, self.best = fingerprint, trainer, best
+
+    def save(self, loop: dict) -> None:
+        import torch
+
+        t = self.trainer
+        state = {"fingerprint": self.fingerprint, "loop": loop, "policy": t.policy.state_dict(),
+                 "optimizer": t.optimizer.state_dict(), "best": self.best.state,
+                 "generators": [g.get_state() for g in t.generators],
+                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
+        tmp = self.path + ".tmp"
+        torch.save(state, tmp)
+        os.replace(tmp, self.path)
+
+    def load(self) -> dict | None:
+        """Restore the saved state into the trainer; returns the loop state (for
+        :func:`fit`'s ``start``), or None when there is no saved state."""
+        import torch
+
+        if not os.path.exists(self.path):
+            return None
+        try:
+            state = torch.load(self.path, map_location=self.trainer.device, weights_only=False)
+        except Exception as err:  # noqa: BLE001  (a truncated or foreign file)
+            raise TrainError(f"cannot read the saved training state {self.path} ({type(err).__name__}); "
+                             "remove it to start over") from None
+        if not isinstance(state, dict) or state.get("fingerprint") != self.fingerprint:
+            raise TrainError(f"{self.path} is the state of another run (its config, demos or patience differ); "
+                             "remove it to start over, or choose another --output")
+        t = self.trainer
+        t.policy.load_state_dict(state["policy"])
+        t.optimizer.load_state_dict(state["optimizer"])
+        self.best.state = {k: v.to(t.device) for k, v in state["best"].items()}
+        for g, g_state in zip(t.generators, state["generators"]):
+            g.set_state(g_state)
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+        return state["loop"]
+
+    def remove(self) -> None:
+        if os.path.exists(self.path):
+            os.remove(self.path)
+
+
 def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_PATIENCE, demos=None,
-          resample_demos: bool = False, device: str | None = None, log=print) -> dict:
+          resample_demos: bool = False, device: str | None = None, log=print, resume: bool = False,
+          progress: bool = False) -> dict:
     """Train; write ``output/{model_best.pth, config.json, log.jsonl, summary.json}``.
-    Returns the summary (see module docstring)."""
+    Returns the summary (see module docstring).
+
+    ``resume``: go on from ``output/resume.pth`` (:class:`TrainState`) where an earlier
+    run of the same settings stopped, or return its summary if it finished; without it a
+    run starts from scratch. ``progress``: a tqdm bar over the epochs."""
     import torch
     import robomimic.utils.file_utils as FileUtils
     import robomimic.utils.obs_utils as ObsUtils
@@ -537,6 +630,17 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     valid_split = load_split(dataset, valid_demos, obs_keys)
     trainer = EnsembleTrainer(algo, train_split, valid_split, config.train.batch_size, seed, modalities)
 
+    fingerprint = run_fingerprint(config, train_demos, valid_demos, patience)
+    summary_path = os.path.join(output, "summary.json")
+    best = BestWeights(trainer.policy)
+    saved = TrainState(output, fingerprint, trainer, best)
+    start = saved.load() if resume else None
+    if resume and start is None and os.path.exists(summary_path):
+        with open(summary_path) as f:
+            finished = json.load(f)
+        if finished.get("fingerprint") == fingerprint and os.path.exists(finished.get("checkpoint", "")):
+            log(f"{PROG}: {output} holds this run, finished; nothing to do")
+            return finished
     os.makedirs(output, exist_ok=True)
     with open(os.path.join(output, "config.json"), "w") as f:
         f.write(config.dump())
@@ -544,9 +648,12 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     log(f"{PROG}: {members} member(s), seed {seed}, {subset}: {len(train_demos)} train / {len(valid_demos)} "
         f"valid demos ({trainer.n_train} / {len(valid_split['actions'])} samples), batch {trainer.batch_size}, "
         f"{trainer.steps_per_epoch} steps/epoch, <= {config.train.num_epochs} epochs, patience {patience}, "
-        f"device {device}" + (f", batching {algo.nets['policy'].resolved_batching()}" if members > 1 else ""))
+        f"device {device}" + (f", batching {algo.nets['policy'].resolved_batching()}" if members > 1 else "")
+        + (f"; resumed after epoch {start['epoch']}" if start else ""))
 
     with open(log_path, "w") as log_file:
+        for record in start["history"] if start else ():
+            log_file.write(json.dumps(record) + "\n")
         def log_epoch(record):
             log_file.write(json.dumps(record) + "\n")
             log_file.flush()
@@ -554,8 +661,8 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
             log(f"epoch {record['epoch']:4d}: train {record['train_loss']:.5f}, valid {record['valid_loss']:.5f}"
                 f"{spread} ({record['seconds']:.1f} s){' *' if any(record['improved']) else ''}")
 
-        result = fit(trainer.train_epoch, trainer.validate, BestWeights(trainer.policy), config.train.num_epochs,
-                     patience, members, log=log_epoch)
+        result = fit(trainer.train_epoch, trainer.validate, best, config.train.num_epochs, patience, members,
+                     log=log_epoch, start=start, epoch_done=saved.save, progress=progress)
 
     final = trainer.validate()
     summary = {
@@ -569,10 +676,14 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
         "last_train_loss": result["history"][-1]["train_loss"], "dataset": os.path.abspath(dataset),
         "device": str(device) if device.type != "cuda" else f"cuda ({torch.cuda.get_device_name(device)})",
         "checkpoint": os.path.abspath(os.path.join(output, "model_best.pth")),
+        "resumed_after_epoch": start["epoch"] if start else None, "fingerprint": fingerprint,
     }
     save_checkpoint(summary["checkpoint"], algo, config, env_meta, shape_meta, summary)
-    with open(os.path.join(output, "summary.json"), "w") as f:
+    tmp = summary_path + ".tmp"
+    with open(tmp, "w") as f:
         json.dump(summary, f, indent=1)
+    os.replace(tmp, summary_path)
+    saved.remove()
     log(f"{PROG}: stopped after epoch {result['epochs']} ({'early' if result['stopped_early'] else 'max epochs'}), "
         f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}")
     return summary
@@ -600,6 +711,8 @@ def add_arguments(parser) -> None:
                         help="first-layer init: torchvision[:arch], a .npy/.pth path, or orthogonal "
                              "(default: the config's)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available and train.cuda)")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on from where an interrupted run in --output stopped (its resume.pth)")
     parser.add_argument("--batching", default="auto", choices=("auto", "vmap", "loop"),
                         help="how an ensemble's members are batched: vmap (one call; GPUs), loop (CPUs), or auto "
                              "(by device; the default)")
@@ -619,8 +732,11 @@ def run(args) -> int:
         config = load_config(args.config, args.ensemble, init=args.init, batching=args.batching)
         seed = config.train.seed if args.seed is None else args.seed
         output = args.output or os.path.join(config.train.output_dir, config.experiment.name, f"seed{seed}")
+        if not args.resume and os.path.exists(os.path.join(output, TrainState.FILE)):
+            raise TrainError(f"{output} holds an unfinished run ({TrainState.FILE}): pass --resume to go on with it, "
+                             "or choose another --output")
         train(config, args.dataset, output, seed, patience=args.patience, demos=args.demos,
-              resample_demos=args.resample_demos, device=args.device)
+              resample_demos=args.resample_demos, device=args.device, resume=args.resume, progress=True)
     except TrainError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
