@@ -141,7 +141,9 @@ def main(argv=None):
     compat.apply()
     training.register()
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    data = synthetic_data(args.samples)
+    from mv_bench.training.train import place_split
+
+    data = place_split(synthetic_data(args.samples), device)  # on a GPU, where mv-bench train keeps it
     trainer, singles, modalities = setup(args.members, args.batch, device, data)
     actor = trainer.policy
     n, b = args.members, args.batch

@@ -245,6 +245,23 @@ def load_split(dataset: str, demos, obs_keys) -> dict:
     }
 
 
+def place_split(split: dict, device, share: float = 0.5) -> dict:
+    """``split`` (from :func:`load_split`) moved to ``device`` when that is a GPU with room
+    for it (at most ``share`` of its free memory), so that a training step gathers its
+    batch there instead of copying it from the host every step; else ``split`` as it is.
+    Batches are gathered with CPU index tensors either way."""
+    import torch
+
+    if device.type != "cuda":
+        return split
+    tensors = list(split["obs"].values()) + [split["actions"]]
+    size = sum(t.numel() * t.element_size() for t in tensors)
+    free, _ = torch.cuda.mem_get_info(device)
+    if size > share * free:
+        return split
+    return {"obs": {k: v.to(device) for k, v in split["obs"].items()}, "actions": split["actions"].to(device)}
+
+
 def process_obs(obs: dict, modalities: dict) -> dict:
     """Dataset observations (any leading dims) -> network inputs, as robomimic processes
     them (rgb uint8 HWC -> float CHW in [0, 1]; depth HWC -> CHW; low-dim -> float)."""
@@ -626,8 +643,8 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
 
     algo = build_algo(config, shape_meta, device)
     members = algo.nets["policy"].n
-    train_split = load_split(dataset, train_demos, obs_keys)
-    valid_split = load_split(dataset, valid_demos, obs_keys)
+    train_split = place_split(load_split(dataset, train_demos, obs_keys), device)
+    valid_split = place_split(load_split(dataset, valid_demos, obs_keys), device)
     trainer = EnsembleTrainer(algo, train_split, valid_split, config.train.batch_size, seed, modalities)
 
     fingerprint = run_fingerprint(config, train_demos, valid_demos, patience)
