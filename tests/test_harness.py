@@ -1,7 +1,6 @@
 """The benchmark harness end to end on the smoke suite: a run killed part-way resumes and
 redoes nothing that had finished; the Ray backend gives the local backend's results;
 ``mv-bench eval`` scores an outside policy into the leaderboard."""
-import json
 import os
 import signal
 import subprocess

@@ -1,6 +1,5 @@
 """Properties every task must have: identical spaces across views, initial states that are
 a function of the seed alone (across fresh processes), and demos that replay exactly."""
-import hashlib
 import json
 import subprocess
 import sys
