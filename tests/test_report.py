@@ -115,6 +115,18 @@ def test_leaderboard_mean_and_two_sigma(made):
     assert order[-1] == (None, OUTSIDE_NAME, "multiview")
 
 
+def test_wilson_interval_on_hand_worked_cases():
+    for (k, n), (lo, hi) in {(0, 10): (0.0, 0.2775), (5, 10): (0.2366, 0.7634), (3, 10): (0.1078, 0.6032),
+                             (10, 10): (0.7225, 1.0), (24, 30): (0.6269, 0.9050)}.items():
+        assert report.wilson_interval(k, n) == pytest.approx((lo, hi), abs=1e-4), (k, n)
+    # symmetric, and narrowing as episodes grow
+    assert report.wilson_interval(2, 10) == pytest.approx(tuple(1 - x for x in reversed(report.wilson_interval(8, 10))))
+    widths = [np.subtract(*reversed(report.wilson_interval(n // 2, n))) for n in (10, 50, 200)]
+    assert widths[0] > widths[1] > widths[2]
+    with pytest.raises(ValueError):
+        report.wilson_interval(0, 0)
+
+
 def test_csv_parses_back(made):
     runs, out, result = made
     with open(result["leaderboard_csv"], newline="") as f:
@@ -124,6 +136,7 @@ def test_csv_parses_back(made):
            ("door", "bc_multiview", "multiview", "50")][0]
     assert float(row["success_mean"]) == pytest.approx(0.8)
     assert float(row["success_2sigma"]) == pytest.approx(0.4)
+    assert (float(row["success_ci95_lo"]), float(row["success_ci95_hi"])) == pytest.approx((0.6269, 0.9050), abs=1e-4)
     assert row["seeds"] == "3" and row["label"] == "π_m"
     outside = [w for w in rows if w["policy"] == OUTSIDE_NAME][0]
     assert outside["demos"] == "" and outside["train_view"] == "" and outside["success_2sigma"] == ""
@@ -138,9 +151,9 @@ def test_markdown_names_and_provenance(made):
     header = text.splitlines()[2]
     assert "outside" in header and SUITE in header and hw["cpu"] in header
     assert records.make_record("eval", "x", "j", "t", "h", 0)["created"][:10] in header
-    assert "| testsuite | door | π_m | 50 | T_m | 0.80 | 0.40 | 3 | 30 |" in text
-    assert "| testsuite | stack | π_f | 25 | T_m | 0.20 | n/a (1 seed) | 1 | 10 |" in text
-    assert "| outside | door | ext\\<b\\>&co | — | T_m | 0.70 | n/a (1 seed) | 1 | 10 |" in text
+    assert "| testsuite | door | π_m | 50 | T_m | 0.80 | 0.40 | 0.63–0.90 | 3 | 30 |" in text
+    assert "| testsuite | stack | π_f | 25 | T_m | 0.20 | n/a (1 seed) | 0.06–0.51 | 1 | 10 |" in text
+    assert "| outside | door | ext\\<b\\>&co | — | T_m | 0.70 | n/a (1 seed) | 0.40–0.89 | 1 | 10 |" in text
     assert "## View robustness" in text
 
 
@@ -207,7 +220,7 @@ def test_run_prints_markdown(made, capsys):
     args = parser.parse_args(["--runs", runs, "--out", out, "--suite", SUITE])
     assert report.run(args) == 0
     stdout = capsys.readouterr().out
-    assert "| door | π_m | 50 | T_m | 0.80 | 0.40 | 3 | 30 |" in stdout and "outside" not in stdout
+    assert "| door | π_m | 50 | T_m | 0.80 | 0.40 | 0.63–0.90 | 3 | 30 |" in stdout and "outside" not in stdout
 
 
 def _run_error(capsys, runs, out):

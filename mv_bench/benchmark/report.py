@@ -17,7 +17,10 @@ Statistics. A *seed* is one trained policy (records with the same ``seed``; an o
 policy's null seed counts as one). A seed's success rate is its successes over its
 episodes (its record's ``success_rate``; several records of one seed in one condition are
 pooled). The leaderboard shows the mean of the seeds' rates and a 2σ band: twice the
-sample standard deviation (ddof=1) over seeds, "n/a" with a single seed. The
+sample standard deviation (ddof=1) over seeds, "n/a" with a single seed. Beside them,
+the 95% Wilson score interval of the pooled episodes' success rate
+(:func:`wilson_interval`) says how much the episodes alone leave open (with 10 episodes
+a rate of 0.3 is anything from 0.11 to 0.60), whatever the number of seeds. The
 view-robustness score of a policy is its OOD success averaged over the yaw ranges
 weighted by range width: per range the mean over seeds, then sum(width * mean) /
 sum(width), i.e. the area under the success-vs-yaw step curve over the total width.
@@ -51,7 +54,7 @@ _POLICY_COLOURS = {"bc_multiview": "tab:blue", "bc_fixed": "tab:orange"}
 _OUTSIDE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 DASH = "—"
 LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_view", "demos", "success_mean",
-                      "success_2sigma", "seeds", "episodes", "successes")
+                      "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes")
 ROBUSTNESS_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "robustness", "ranges",
                      "width_rad", "yaw_lo", "yaw_hi", "seeds", "episodes")
 _EVAL_FIELDS = {"suite": str, "task": str, "policy": str, "eval_view": str, "episodes": int, "successes": int}
@@ -89,6 +92,18 @@ def _seed_rates(records: list) -> tuple:
     return rates, sum(n for _, n in pooled.values()), sum(s for s, _ in pooled.values())
 
 
+def wilson_interval(successes: int, episodes: int, z: float = 1.959964) -> tuple:
+    """(lo, hi): the Wilson score interval of a success rate ``successes / episodes``
+    (95% for the default ``z``). Unlike the normal approximation it stays within [0, 1]
+    and is not empty at 0 or 1 successes: 0 of 10 gives (0, 0.278), 5 of 10 (0.237, 0.763)."""
+    if episodes < 1:
+        raise ValueError("a success rate needs at least one episode")
+    p, n, z2 = successes / episodes, episodes, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return max(0.0, float(centre - half)), min(1.0, float(centre + half))
+
+
 def _band(rates: list) -> float | None:
     """2 × the sample standard deviation of ``rates``; None with fewer than two."""
     return 2.0 * float(np.std(rates, ddof=1)) if len(rates) > 1 else None
@@ -123,10 +138,11 @@ def leaderboard(records: list) -> list:
     rows = []
     for (suite, task, policy, train_view, eval_view, demos), group in groups.items():
         rates, episodes, successes = _seed_rates(group)
+        lo, hi = wilson_interval(successes, episodes)
         rows.append({"suite": suite, "task": task, "policy": policy, "label": label(policy), "train_view": train_view,
                      "eval_view": eval_view, "demos": demos, "success_mean": float(np.mean(rates)),
-                     "success_2sigma": _band(rates), "seeds": len(rates), "episodes": episodes,
-                     "successes": successes})
+                     "success_2sigma": _band(rates), "success_ci95_lo": lo, "success_ci95_hi": hi,
+                     "seeds": len(rates), "episodes": episodes, "successes": successes})
     rows.sort(key=lambda w: (w["task"], _demos_order(w["demos"]), _policy_order(w["policy"]),
                              _view_order(w["eval_view"]), w["suite"]))
     return rows
@@ -225,6 +241,10 @@ def _band_text(band, seeds) -> str:
     return "n/a (1 seed)" if seeds == 1 else _fmt(band)
 
 
+def _ci_text(row) -> str:
+    return f"{_fmt(row['success_ci95_lo'])}–{_fmt(row['success_ci95_hi'])}"
+
+
 def _md_cell(text) -> str:
     """Text safe in a Markdown table cell: backslash-escaped ``\\ | < >``, one line."""
     return re.sub(r"([\\|<>])", r"\\\1", str(text)).replace("\n", " ")
@@ -252,13 +272,16 @@ def markdown(rows: list, robust: list, prov: dict) -> str:
     lead = ["Suite"] if suites else []
     table = [([w["suite"]] if suites else []) + [
         w["task"], w["label"], DASH if w["demos"] is None else w["demos"],
-        VIEW_NAMES.get(w["eval_view"], w["eval_view"]), _fmt(w["success_mean"]), _band_text(w["success_2sigma"], w["seeds"]), w["seeds"], w["episodes"]]
+        VIEW_NAMES.get(w["eval_view"], w["eval_view"]), _fmt(w["success_mean"]),
+        _band_text(w["success_2sigma"], w["seeds"]), _ci_text(w), w["seeds"], w["episodes"]]
         for w in rows]
     out = ["# mv_bench leaderboard", "", provenance_line(prov), "",
            "Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation over "
-           "seeds. π_m / π_f: BC trained on multiview / fixed-view demos; T_m / T_f: evaluated in the multiview / "
-           "fixed-view task.", "",
-           _md_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "Seeds", "Episodes"], table)]
+           "seeds; 95% CI: the Wilson interval of the success rate of all the episodes, which is what the episodes "
+           "alone leave open. π_m / π_f: BC trained on multiview / fixed-view demos; T_m / T_f: evaluated in the "
+           "multiview / fixed-view task.", "",
+           _md_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds", "Episodes"],
+                     table)]
     if robust:
         table = [([w["suite"]] if suites else []) + [
             w["task"], w["label"], DASH if w["demos"] is None else w["demos"], _fmt(w["robustness"]), w["ranges"],
@@ -621,10 +644,10 @@ def _leaderboard_html(rows: list, multi: bool) -> str:
     body = [([_e(w["suite"])] if multi else []) + [
         _e(w["task"]), _policy_html(w["policy"]), DASH if w["demos"] is None else _e(w["demos"]),
         _view_html(w["eval_view"]), _fmt(w["success_mean"]), _e(_band_text(w["success_2sigma"], w["seeds"])),
-        _e(w["seeds"]), _e(w["episodes"])] for w in rows]
+        _e(_ci_text(w)), _e(w["seeds"]), _e(w["episodes"])] for w in rows]
     k = len(lead)
-    return _html_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "Seeds", "Episodes"], body,
-                       numeric={k + 4, k + 5, k + 6, k + 7})
+    return _html_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds",
+                               "Episodes"], body, numeric={k + 4, k + 5, k + 6, k + 7, k + 8})
 
 
 def _robustness_html(robust: list, multi: bool) -> str:
@@ -668,7 +691,7 @@ evaluated in the multiview / fixed-view task.</p>
 {prov_table}
 <h2>Leaderboard</h2>
 <p class="note">Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation
-over seeds. Files: <a href="leaderboard.md">leaderboard.md</a>, <a href="leaderboard.csv">leaderboard.csv</a>.</p>
+over seeds; 95% CI: the Wilson interval of the success rate of all the episodes. Files: <a href="leaderboard.md">leaderboard.md</a>, <a href="leaderboard.csv">leaderboard.csv</a>.</p>
 {_leaderboard_html(rows, multi)}
 <h2>View robustness</h2>
 <p class="note">Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width
