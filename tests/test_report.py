@@ -76,6 +76,14 @@ def _make_runs(root):
               demos=25, seed=1, videos=False, **_bc(view))
     _eval(runs, out, "eval/door/ext", "door", 7, suite="outside", policy=OUTSIDE_NAME, train_view=None,
           train_yaw_range=None, demos=None, seed=None)
+    train = {"train_view": "multiview", "demos": 50, "seed": 1, "members": 5, "epochs": 80,
+             "best_epochs": [50, 43, 48, 50, 41], "stopped_early": True, "valid_loss": 0.0123, "device": "cpu",
+             "checkpoint": "x.pth"}
+    for view, fields in (("multiview", train), ("fixed", {"train_view": "fixed", "demos": 50, "seed": 1,
+                                                            "epochs": 200, "best_epochs": [190]})):  # no device: older
+        job = f"train/door/{view}/50demos/seed1"
+        records.write_record(records.record_path(runs, SUITE, job),
+                             records.make_record("train", SUITE, job, "door", "test", 125.0, **fields))
     feat = os.path.join(out, "features", "door_ssam")
     os.makedirs(feat)
     Image.new("RGB", (60, 40), (30, 90, 200)).save(os.path.join(feat, "features.png"))
@@ -210,6 +218,22 @@ def test_index_links_everything_relatively(made):
     assert "<td>pi_f &lt;x&gt;</td><td>4.25</td>" in page  # summary.md's table rendered, escaped
     assert "ext&lt;b&gt;&amp;co" in page and OUTSIDE_NAME not in page
     assert "http:" not in page and "https:" not in page
+
+
+def test_training_table_from_the_train_records(made):
+    runs, out, result = made
+    rows = result["training"]
+    assert [w["label"] for w in rows] == ["π_m", "π_f"]
+    assert rows[0]["best_epochs"] == "50 43 48 50 41" and rows[0]["device"] == "cpu" and rows[1]["device"] is None
+    with open(result["training_csv"], newline="") as f:
+        back = list(csv.DictReader(f))
+    assert [(w["policy"], w["epochs"], w["members"], w["device"]) for w in back] == \
+        [("bc_multiview", "80", "5", "cpu"), ("bc_fixed", "200", "", "")]
+    with open(result["index_html"], encoding="utf-8") as f:
+        page = f.read()
+    section = page[page.index("<h2>Training</h2>"):page.index("<h2>Plots</h2>")]
+    assert "50 43 48 50 41" in section and "0.01230" in section and ">2.1<" in section  # 125 s
+    assert section.count("<tr>") == 3  # the header and two policies
 
 
 def test_run_prints_markdown(made, capsys):

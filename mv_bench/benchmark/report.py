@@ -8,6 +8,8 @@ Output, in ``--out``::
     leaderboard.md        provenance line, the leaderboard and the view-robustness table
     leaderboard.csv       one row per (suite, task, policy, train_view, eval_view, demos)
     robustness.csv        one row per (suite, task, policy, demos)
+    training.csv          one row per trained policy (the ``train`` records): epochs, best
+                          epochs, early stop, validation loss, device, wall time
     plots/*.png           per task: success vs demos (Fig. 6 style), OOD success vs yaw (Fig. 9)
     index.html            all of it on one page, with the rollout GIFs and any learned-feature
                           analyses found in ``<out>/features/*/`` (features.png, summary.md,
@@ -57,6 +59,8 @@ LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_vi
                       "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes")
 ROBUSTNESS_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "robustness", "ranges",
                      "width_rad", "yaw_lo", "yaw_hi", "seeds", "episodes")
+TRAINING_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "seed", "members", "epochs",
+                   "best_epochs", "stopped_early", "valid_loss", "device", "wall_time_s")
 _EVAL_FIELDS = {"suite": str, "task": str, "policy": str, "eval_view": str, "episodes": int, "successes": int}
 
 
@@ -187,6 +191,25 @@ def robustness(curves: dict) -> list:
                      "yaw_lo": min(p["lo"] for p in points), "yaw_hi": max(p["hi"] for p in points),
                      "seeds": curve["seeds"], "episodes": sum(p["episodes"] for p in points)})
     rows.sort(key=lambda w: (w["task"], _demos_order(w["demos"]), _policy_order(w["policy"]), w["suite"]))
+    return rows
+
+
+def training(train_records: list) -> list:
+    """Rows (dicts with :data:`TRAINING_FIELDS`) of the ``train`` records, sorted like the
+    leaderboard then by seed; ``best_epochs`` as text (one per member), fields a record
+    lacks as None."""
+    rows = []
+    for r in train_records:
+        policy = f"bc_{r.get('train_view')}"
+        best = r.get("best_epochs")
+        rows.append({"suite": r.get("suite"), "task": r.get("task"), "policy": policy, "label": label(policy),
+                     "train_view": r.get("train_view"), "demos": r.get("demos"), "seed": r.get("seed"),
+                     "members": r.get("members"), "epochs": r.get("epochs"),
+                     "best_epochs": None if best is None else " ".join(str(b) for b in best),
+                     "stopped_early": r.get("stopped_early"), "valid_loss": r.get("valid_loss"),
+                     "device": r.get("device"), "wall_time_s": r.get("wall_time_s")})
+    rows.sort(key=lambda w: (str(w["task"]), _demos_order(w["demos"]), _policy_order(w["policy"]),
+                             str(w["seed"]), str(w["suite"])))
     return rows
 
 
@@ -663,7 +686,30 @@ def _robustness_html(robust: list, multi: bool) -> str:
                                "Seeds", "Episodes"], body, numeric={k + 3, k + 4, k + 6, k + 7, k + 8})
 
 
-def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_dir: str) -> str:
+def _training_html(rows: list, multi: bool) -> str:
+    if not rows:
+        return '<p class="note">No training records.</p>'
+    lead = ["Suite"] if multi else []
+
+    def cell(value, digits=None):
+        if value is None:
+            return DASH
+        return _e(f"{value:.{digits}f}" if digits is not None else value)
+
+    body = [([_e(w["suite"])] if multi else []) + [
+        _e(w["task"]), _policy_html(w["policy"]), cell(w["demos"]), cell(w["seed"]), cell(w["members"]),
+        cell(w["epochs"]), cell(w["best_epochs"]), cell(None if w["stopped_early"] is None else
+                                                        ("yes" if w["stopped_early"] else "no")),
+        cell(w["valid_loss"], 5), cell(w["device"]), cell(None if w["wall_time_s"] is None else w["wall_time_s"] / 60, 1)]
+        for w in rows]
+    k = len(lead)
+    return _html_table(lead + ["Task", "Policy", "Demos", "Seed", "Members", "Epochs", "Best epochs", "Stopped early",
+                               "Valid loss", "Device", "Minutes"], body,
+                       numeric={k + 2, k + 3, k + 4, k + 5, k + 8, k + 10})
+
+
+def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_dir: str,
+         trained: list = ()) -> str:
     """The whole ``index.html`` (self-contained apart from the relative image/video links)."""
     multi = len(prov["suites"]) > 1
     hardware = "<br>".join(_e(hardware_text(h) + (f" — {h['platform']}" if h.get("platform") else ""))
@@ -697,6 +743,11 @@ over seeds; 95% CI: the Wilson interval of the success rate of all the episodes.
 <p class="note">Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width
 (per range the mean over seeds). File: <a href="robustness.csv">robustness.csv</a>.</p>
 {_robustness_html(robust, multi)}
+<h2>Training</h2>
+<p class="note">One row per trained policy: epochs run, each member's best epoch (early stopping keeps its
+weights), the members' mean validation loss, where it trained and how long it took. File:
+<a href="training.csv">training.csv</a>.</p>
+{_training_html(list(trained), multi)}
 <h2>Plots</h2>
 {figures or '<p class="note">No plots.</p>'}
 <h2>Rollout videos</h2>
@@ -715,8 +766,8 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     """Read the eval records under ``runs_dir`` (one ``suite``, or all) and write the
     report into ``out_dir`` (see module docstring). Returns ``leaderboard_md`` (the
     markdown text), the paths ``leaderboard_md_path``, ``leaderboard_csv``,
-    ``robustness_csv``, ``index_html`` and ``plots`` (list), and the rows ``leaderboard``
-    and ``robustness``. Raises :class:`ReportError` with no eval records,
+    ``robustness_csv``, ``training_csv``, ``index_html`` and ``plots`` (list), and the rows
+    ``leaderboard``, ``robustness`` and ``training``. Raises :class:`ReportError` with no eval records,
     :class:`RecordError` for a file that is not a usable record, OSError when ``out_dir``
     cannot be written."""
     records = load_records(runs_dir, kind="eval", suite=suite)
@@ -738,13 +789,16 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     _write_csv(csv_path, LEADERBOARD_FIELDS, rows)
     robust_path = os.path.join(out_dir, "robustness.csv")
     _write_csv(robust_path, ROBUSTNESS_FIELDS, robust)
+    trained = training(load_records(runs_dir, kind="train", suite=suite))
+    training_path = os.path.join(out_dir, "training.csv")
+    _write_csv(training_path, TRAINING_FIELDS, trained)
     plots = make_plots(os.path.join(out_dir, "plots"), rows, curves)
     index = os.path.join(out_dir, "index.html")
     with open(index, "w", encoding="utf-8") as f:
-        f.write(page(records, rows, robust, plots, prov, out_dir))
+        f.write(page(records, rows, robust, plots, prov, out_dir, trained))
     return {"leaderboard_md": text, "leaderboard_md_path": md_path, "leaderboard_csv": csv_path,
-            "robustness_csv": robust_path, "index_html": index, "plots": [p for p, _ in plots],
-            "leaderboard": rows, "robustness": robust}
+            "robustness_csv": robust_path, "training_csv": training_path, "index_html": index,
+            "plots": [p for p, _ in plots], "leaderboard": rows, "robustness": robust, "training": trained}
 
 
 def add_arguments(parser) -> None:
