@@ -752,8 +752,11 @@ def run(args) -> int:
         if not args.resume and os.path.exists(os.path.join(output, TrainState.FILE)):
             raise TrainError(f"{output} holds an unfinished run ({TrainState.FILE}): pass --resume to go on with it, "
                              "or choose another --output")
+        from tqdm import tqdm
+
         train(config, args.dataset, output, seed, patience=args.patience, demos=args.demos,
-              resample_demos=args.resample_demos, device=args.device, resume=args.resume, progress=True)
+              resample_demos=args.resample_demos, device=args.device, resume=args.resume, progress=True,
+              log=tqdm.write)  # lines above the epoch bar, not through it
     except TrainError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
