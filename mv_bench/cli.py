@@ -198,6 +198,7 @@ def main(argv=None) -> int:
 
     import mv_bench  # noqa: F401  (registers robot and tasks)
     from mv_bench.data.dataset import DatasetError
+    from mv_bench.experts import NoExpertError
     from mv_bench.tasks import TASKS, UnknownTaskError
 
     try:
@@ -225,7 +226,7 @@ def main(argv=None) -> int:
             report = validate(args.dataset, replay_demos=args.replay)
             print(report.text())
             return 0 if report.ok else 1
-    except (UnknownTaskError, BadArgument, DatasetError) as err:
+    except (UnknownTaskError, NoExpertError, BadArgument, DatasetError) as err:
         print(f"mv-bench: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -14,6 +14,7 @@ from mv_bench.benchmark import runner
 from mv_bench.benchmark.jobs import Paths, train_device
 from mv_bench.benchmark.runner import GpuPool, RunError, plan, schedule, visible_gpus
 from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
+from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, STACK_YAW_BOUNDS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SUITES = os.path.join(ROOT, "configs", "suites")
@@ -45,6 +46,11 @@ def test_paper_suite_is_the_papers_grid():
     collects = [j for j in jobs if j.kind == "collect"]
     assert {j.params["episodes"] for j in collects} == {200}
     assert collects[0].params["counts"] == list(range(25, 201, 25))
+    # each policy's record names the yaws it was trained on: its task's own arc (Stack's is wider)
+    train_yaws = {(j.task, j.params["train_view"]): tuple(j.params["train_yaw_range"]) for j in evals}
+    assert train_yaws[("stack", "multiview")] == STACK_YAW_BOUNDS
+    assert train_yaws[("door", "multiview")] == train_yaws[("lift", "multiview")] == MULTIVIEW_YAW_BOUNDS
+    assert train_yaws[("stack", "fixed")] == (0.0, 0.0)
     # pi_m and pi_f each in T_m and T_f
     door = {(j.params["train_view"], j.params["eval_view"]) for j in evals if j.task == "door" and j.params["yaw_range"] is None}
     assert door == {("multiview", "multiview"), ("multiview", "fixed"), ("fixed", "multiview"), ("fixed", "fixed")}

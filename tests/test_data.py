@@ -110,6 +110,18 @@ def test_interrupted_collection_leaves_no_file_and_resumes(tmp_path):
     assert validate(out, replay_demos=1).ok
 
 
+def test_a_task_without_an_expert_is_a_clear_error_before_anything_is_written(tmp_path, monkeypatch):
+    import mv_bench.experts as experts
+    from mv_bench.cli import main
+
+    monkeypatch.delitem(experts.EXPERTS, "MVLift")
+    out = tmp_path / "lift.hdf5"
+    with pytest.raises(experts.NoExpertError, match="no scripted expert for MVLift: add it to EXPERTS"):
+        collect("lift", "fixed", 1, str(out), progress=False)
+    assert not os.path.exists(out) and not os.path.exists(str(out) + ".parts")
+    assert main(["collect", "--task", "lift", "--view", "fixed", "--episodes", "1", "--out", str(out)]) == 2
+
+
 def test_validate_rejects_bad_files(tmp_path, lift_dataset):
     text = tmp_path / "notes.hdf5"
     text.write_text("not a dataset\n")

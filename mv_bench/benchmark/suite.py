@@ -37,7 +37,6 @@ import hashlib
 import json
 import os
 
-from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, STACK_YAW_BOUNDS
 
 #: every suite key and its default
 DEFAULTS = {
@@ -204,11 +203,14 @@ def _hash(obj) -> str:
 
 
 def train_yaw_range(task: str, view: str) -> list:
-    """The base yaws (radians) a task's ``view`` dataset is collected in: the multiview
-    arc (Stack's own wider one), or the single nominal yaw 0 of the fixed view."""
+    """The base yaw offsets (radians) a task's ``view`` dataset is collected in: the task's
+    multiview arc (``multiview_yaw_bounds``: Stack has a wider one), or the single nominal
+    yaw 0 of the fixed view."""
+    from mv_bench.tasks import task_class
+
     if view == "fixed":
         return [0.0, 0.0]
-    return list(STACK_YAW_BOUNDS if task == "stack" else MULTIVIEW_YAW_BOUNDS)
+    return [float(b) for b in task_class(task).multiview_yaw_bounds]
 
 
 def expand(suite: Suite) -> list:

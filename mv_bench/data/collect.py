@@ -69,8 +69,10 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
     Raises ``RuntimeError`` if more than ``max_attempts_factor * episodes`` attempts are
     needed (a broken expert), leaving the parts resumable."""
     import mv_bench  # noqa: F401
+    from mv_bench.experts import expert_class
     from mv_bench.tasks import make_env
 
+    expert_class(task)  # NoExpertError before anything is written
     env_kwargs = dict(env_kwargs or {})
     probe = make_env(task, view=view, **env_kwargs)
     writer = DatasetWriter(out, env_meta(probe), resume=resume)

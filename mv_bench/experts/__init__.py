@@ -19,13 +19,24 @@ EXPERTS = {
 }
 
 
+class NoExpertError(ValueError):
+    """A task without a scripted expert in :data:`EXPERTS` (message is one line)."""
+
+
+def expert_class(task: str) -> type:
+    """The expert class of a task given by its short or env name; :class:`NoExpertError`
+    when :data:`EXPERTS` has none."""
+    name = env_name(task)
+    if name not in EXPERTS:
+        raise NoExpertError(f"no scripted expert for {name}: add it to EXPERTS in mv_bench/experts/__init__.py "
+                            f"(experts exist for: {', '.join(sorted(EXPERTS))})")
+    module, cls = EXPERTS[name].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
 def make_expert(env, rng: np.random.Generator, noise: DARTNoise | None = None) -> Expert:
     """The expert for ``env``'s task."""
-    name = type(env).__name__
-    if name not in EXPERTS:
-        raise KeyError(f"no scripted expert for {name}; experts exist for: {', '.join(sorted(EXPERTS))}")
-    module, cls = EXPERTS[name].split(":")
-    return getattr(importlib.import_module(module), cls)(env, rng, noise)
+    return expert_class(type(env).__name__)(env, rng, noise)
 
 
 def run_episode(env, expert: Expert, seed: int | None = None, record: bool = False):
@@ -60,4 +71,5 @@ def run_episode(env, expert: Expert, seed: int | None = None, record: bool = Fal
     return success, steps, episode
 
 
-__all__ = ["DARTNoise", "Expert", "EXPERTS", "make_expert", "run_episode", "env_name"]
+__all__ = ["DARTNoise", "Expert", "EXPERTS", "NoExpertError", "expert_class", "make_expert", "run_episode",
+           "env_name"]

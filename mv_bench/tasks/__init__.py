@@ -34,6 +34,13 @@ def env_name(task: str) -> str:
     raise UnknownTaskError(f"unknown task {task!r}; known tasks: {', '.join(sorted(TASKS))}")
 
 
+def task_class(task: str) -> type:
+    """The ``MVEnv`` subclass of a task given by its short or env name."""
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    return REGISTERED_ENVS[env_name(task)]
+
+
 def make_env(task: str, view: str = "multiview", **kwargs):
     """``robosuite.make`` for an mv_bench task, with the MVPanda robot."""
     import robosuite
@@ -41,4 +48,4 @@ def make_env(task: str, view: str = "multiview", **kwargs):
     return robosuite.make(env_name(task), robots="MVPanda", view=view, **kwargs)
 
 
-__all__ = ["TASKS", "VIEWS", "MVEnv", "UnknownTaskError", "env_name", "make_env"]
+__all__ = ["TASKS", "VIEWS", "MVEnv", "UnknownTaskError", "env_name", "task_class", "make_env"]
