@@ -162,7 +162,9 @@ def main(argv=None) -> int:
                                ("report", report, "leaderboard, plots and results/index.html from the run records"),
                                ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
                                ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
-        module.add_arguments(sub.add_parser(name, help=text))
+        p = sub.add_parser(name, help=text)
+        module.add_arguments(p)
+        p.set_defaults(handler=module.run)
     p = sub.add_parser("check", help="a quick check of the install (envs, a small dataset, views)")
     p.add_argument("--out", default="results/check", help="output folder")
     sub.add_parser("tasks", help="list the tasks")
@@ -202,8 +204,8 @@ def main(argv=None) -> int:
     from mv_bench.tasks import TASKS, UnknownTaskError
 
     try:
-        if args.command in ("run", "report", "eval", "analyze-features"):
-            return {"run": runner, "report": report, "eval": score, "analyze-features": features}[args.command].run(args)
+        if getattr(args, "handler", None):
+            return args.handler(args)
         if args.command == "check":
             check(args.out)
         elif args.command == "tasks":

@@ -64,9 +64,9 @@ import numpy as np
 #: last bits of the policy's batched inference, so keep it fixed when comparing runs
 LANES = 8
 #: robosuite's ``seed`` for building every env (unless ``env_kwargs`` give one): the reset
-#: inside an env's constructor draws from it, and what that reset leaves behind (the cabinet
-#: tasks cache an IK solution found from its base pose) reaches every later episode in the
-#: last bits, so an unseeded construction would make processes disagree
+#: inside an env's constructor draws from it. Every episode is reset with its own seed and
+#: nothing of that first reset is known to carry over (the cabinet tasks' start IK is solved
+#: with the base at the origin), but a seeded construction keeps it so in every process
 CONSTRUCTION_SEED = 0
 #: video upscaling factor (nearest-neighbour) and frame time (seconds: the 10 Hz control rate)
 VIDEO_SCALE = 4
@@ -312,7 +312,8 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     workers = min(workers, n_lanes)
     first = as_policy(policy_factory())
     batched = hasattr(first, "act_batch")
-    policies = [first] if batched else [first] + [as_policy(policy_factory()) for _ in range(n_lanes - 1)]
+    # one policy for all lanes when it takes batches, else one per lane
+    policies = [first] * n_lanes if batched else [first] + [as_policy(policy_factory()) for _ in range(n_lanes - 1)]
 
     best = dict.fromkeys(OUTCOMES)  # outcome -> the lowest-index finished _Episode with it
 
@@ -344,7 +345,7 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
                 if requests[lane][0] == "reset":
                     obs, done = results[lane], False
                     ep.base_yaw = float(np.asarray(obs["base_pose"])[3])
-                    (policies[0] if batched else policies[lane]).reset()
+                    policies[lane].reset()
                 else:
                     obs, reward, done, ok = results[lane]
                     ep.steps += 1
@@ -378,14 +379,15 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
                 continue
             if batched:
                 actions = act_batch(first, observations)
+                if len(actions) != len(acting):
+                    raise ValueError(f"the policy's act_batch returned {len(actions)} actions for {len(acting)} "
+                                     "observations")
                 row_spreads = getattr(first, "last_spreads", None)
                 if row_spreads is not None:
                     for lane, spread in zip(acting, row_spreads):
                         running[lane].spreads.append(float(spread))
             else:
                 actions = [np.asarray(policies[lane](obs), dtype=np.float64) for lane, obs in zip(acting, observations)]
-            if len(actions) != len(acting):
-                raise ValueError(f"the policy's act_batch returned {len(actions)} actions for {len(acting)} observations")
             for lane, action in zip(acting, actions):
                 requests[lane] = ("step", action)
         finished = True

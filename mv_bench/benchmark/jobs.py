@@ -5,6 +5,7 @@ Where things go (``paths``: :class:`Paths`)::
     <work>/data/<task>_<view>.hdf5                          collect: the expert dataset
     <work>/train/<task>_<view>_<N>demos_seed<S>/            train: mv-bench train's output
     <results>/runs/<suite>/<job id>.json                    every job: its record
+    <work>/logs/<job id, '/' as '_'>.log                    every job: its output
     <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
 
 Datasets and checkpoints are large and stay in the work folder (``data/suites/<suite>``
@@ -37,6 +38,9 @@ class Paths:
 
     def record(self, job: Job) -> str:
         return records.record_path(self.runs, self.suite, job.id)
+
+    def log(self, job: Job) -> str:
+        return os.path.join(self.work, "logs", job.id.replace("/", "_") + ".log")
 
     def dataset(self, task: str, view: str) -> str:
         return os.path.join(self.work, "data", f"{task}_{view}.hdf5")
@@ -78,7 +82,7 @@ def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
         os.remove(out)
     noise = DARTNoise(p["dart_sigma"]) if p["dart_sigma"] else None
     report = collect(job.task, p["view"], p["episodes"], out, seed=p["seed"], workers=p["workers"], noise=noise,
-                     resume=resume and os.path.isdir(out + ".parts"), counts=p["counts"], progress=progress)
+                     resume=resume, counts=p["counts"], progress=progress)
     return {"view": p["view"], "dataset": os.path.abspath(out), "demos": report.demos, "attempts": report.attempts,
             "failures": report.failures, "steps": report.steps}
 
@@ -112,10 +116,26 @@ def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
             "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"]}
 
 
+def evaluate_condition(policy_factory, task: str, eval_view: str, yaw_range, episodes: int, env_seed: int,
+                       workers: int, lanes: int, results: str, suite: str, job_id: str, videos: bool,
+                       progress: bool) -> dict:
+    """Evaluate ``policy_factory()``'s policy in one condition (``eval_view``, and base yaws
+    in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.benchmark.evaluate.evaluate`,
+    its GIFs (``videos``) in ``<results>/videos/<suite>/``; returns the record's result
+    fields (:func:`records.eval_result_fields`)."""
+    from mv_bench.benchmark.evaluate import evaluate
+
+    env_kwargs = {} if yaw_range is None else {"base_yaw_range": tuple(yaw_range)}
+    video_dir = os.path.join(results, "videos", suite) if videos else None
+    result = evaluate(policy_factory, task, eval_view, episodes, env_seed=env_seed, workers=workers,
+                      env_kwargs=env_kwargs, video_dir=video_dir, video_stem=job_id.replace("/", "_"),
+                      progress=progress, desc=job_id, lanes=lanes)
+    return records.eval_result_fields(result, results)
+
+
 def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
     import torch
 
-    from mv_bench.benchmark.evaluate import evaluate
     from mv_bench.training.policy import CheckpointPolicy
 
     p = job.params
@@ -123,15 +143,12 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
     checkpoint = paths.checkpoint(job.task, p["train_view"], p["demos"], p["seed"])
     if not os.path.isfile(checkpoint):
         raise FileNotFoundError(f"checkpoint {checkpoint} does not exist (its train job has not run)")
-    env_kwargs = {} if p["yaw_range"] is None else {"base_yaw_range": tuple(p["yaw_range"])}
-    video_dir = os.path.join(paths.results, "videos", paths.suite) if p["videos"] else None
-    result = evaluate(lambda: CheckpointPolicy(checkpoint, device="cpu"), job.task, p["eval_view"], p["episodes"],
-                      env_seed=p["env_seed"], workers=p["workers"], env_kwargs=env_kwargs, video_dir=video_dir,
-                      video_stem=job.id.replace("/", "_"), progress=progress, desc=job.id, lanes=p["lanes"])
     fields = {k: p[k] for k in ("policy", "train_view", "train_yaw_range", "demos", "seed", "eval_view", "yaw_range",
                                 "env_seed")}
     fields["policy_source"] = os.path.abspath(checkpoint)
-    fields.update(records.eval_result_fields(result, paths.results))
+    fields.update(evaluate_condition(lambda: CheckpointPolicy(checkpoint, device="cpu"), job.task, p["eval_view"],
+                                     p["yaw_range"], p["episodes"], p["env_seed"], p["workers"], p["lanes"],
+                                     paths.results, paths.suite, job.id, p["videos"], progress))
     return fields
 
 
@@ -150,4 +167,4 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
                                time.perf_counter() - start, **fields)
 
 
-__all__ = ["Paths", "execute"]
+__all__ = ["Paths", "execute", "evaluate_condition", "train_device"]

@@ -51,7 +51,8 @@ import time
 
 from mv_bench.benchmark import records
 from mv_bench.benchmark.jobs import Paths, execute
-from mv_bench.benchmark.suite import KINDS, Job, SuiteError, count_jobs, expand, load_suite
+from mv_bench.benchmark.records import KINDS
+from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
 
 PROG = "mv-bench run"
 BACKENDS = ("local", "ray")
@@ -163,11 +164,8 @@ class LocalBackend:
         self.procs = set()
         self.lock = threading.Lock()
 
-    def log_path(self, job: Job) -> str:
-        return os.path.join(self.paths.work, "logs", job.id.replace("/", "_") + ".log")
-
     def _run(self, job: Job, gpu) -> str:
-        log = self.log_path(job)
+        log = self.paths.log(job)
         os.makedirs(os.path.dirname(log), exist_ok=True)
         cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
                "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
@@ -208,7 +206,7 @@ def _ray_job(job_dict: dict, paths_dict: dict, resume: bool) -> dict:
     """A Ray task: run one job, its output in the job's log file; return its record."""
     paths = Paths(**paths_dict)
     job = Job.from_dict(job_dict)
-    log = os.path.join(paths.work, "logs", job.id.replace("/", "_") + ".log")
+    log = paths.log(job)
     os.makedirs(os.path.dirname(log), exist_ok=True)
     with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
         import mv_bench  # noqa: F401  (registers the tasks in this worker)

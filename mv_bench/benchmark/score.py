@@ -14,9 +14,7 @@ of the same name and condition is an error, never overwritten.
 """
 from __future__ import annotations
 
-import hashlib
 import importlib
-import json
 import os
 import re
 import sys
@@ -67,7 +65,9 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
           workers: int = 1, yaw_range=None, results: str = "results", videos: bool = False,
           progress: bool = True) -> dict:
     """Evaluate policy ``spec`` and write its record; returns the record."""
-    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.benchmark.evaluate import LANES
+    from mv_bench.benchmark.jobs import evaluate_condition
+    from mv_bench.benchmark.suite import condition_name, config_hash
     from mv_bench.tasks import VIEWS, UnknownTaskError, env_name
 
     try:
@@ -81,25 +81,21 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
     name = name or default_name(spec)
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
         raise ScoreError(f"--name {name!r}: use letters, digits and _.+- only")
-    condition = view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
-    job = f"eval/{name}/{task}/{condition}"
+    job = f"eval/{name}/{task}/{condition_name(view, yaw_range)}"
     path = records.record_path(os.path.join(results, "runs"), SUITE, job)
     if os.path.exists(path):
         raise ScoreError(f"{path} exists: policy {name!r} was scored on this condition; choose another --name")
     factory = policy_factory(spec)
     start = time.perf_counter()
-    env_kwargs = {} if yaw_range is None else {"base_yaw_range": tuple(yaw_range)}
-    video_dir = os.path.join(results, "videos", SUITE) if videos else None
-    result = evaluate(factory, task, view, episodes, env_seed=env_seed, workers=workers, env_kwargs=env_kwargs,
-                      video_dir=video_dir, video_stem=job.replace("/", "_"), progress=progress, desc=job)
     settings = {"policy_source": spec, "task": task, "eval_view": view, "yaw_range": yaw_range, "episodes": episodes,
                 "env_seed": env_seed}
-    config_hash = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
     fields = {"policy": name, "policy_source": spec, "train_view": None, "train_yaw_range": None, "demos": None,
               "seed": None, "eval_view": view, "yaw_range": list(yaw_range) if yaw_range is not None else None,
               "env_seed": env_seed}
-    fields.update(records.eval_result_fields(result, results))
-    record = records.make_record("eval", SUITE, job, task, config_hash, time.perf_counter() - start, **fields)
+    fields.update(evaluate_condition(factory, task, view, yaw_range, episodes, env_seed, workers, LANES, results,
+                                     SUITE, job, videos, progress))
+    record = records.make_record("eval", SUITE, job, task, config_hash(settings), time.perf_counter() - start,
+                                 **fields)
     records.write_record(path, record)
     record["_path"] = path
     return record

@@ -37,6 +37,9 @@ import hashlib
 import json
 import os
 
+from mv_bench.benchmark.evaluate import LANES
+from mv_bench.benchmark.records import KINDS
+
 
 #: every suite key and its default
 DEFAULTS = {
@@ -49,11 +52,10 @@ DEFAULTS = {
     "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
     "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {},
               "gpus": 0},
-    "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": 8, "videos": True},
+    "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": LANES, "videos": True},
     "ood": None,
 }
 OOD_DEFAULTS = {"demos": 200, "yaw_ranges": [], "episodes": 50, "train_views": ["multiview", "fixed"]}
-KINDS = ("collect", "train", "eval")
 
 
 class SuiteError(Exception):
@@ -198,8 +200,19 @@ def _positive_ints(path, key, values) -> None:
         raise SuiteError(f"{path}: {key!r} must hold positive integers")
 
 
-def _hash(obj) -> str:
+def config_hash(obj) -> str:
+    """A short stable hash of a JSON-able ``obj`` (keys sorted): a record's ``config_hash``."""
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def policy_name(train_view: str) -> str:
+    """The name of a suite's BC policy trained in ``train_view``: ``"bc_multiview"``, ``"bc_fixed"``."""
+    return f"bc_{train_view}"
+
+
+def condition_name(eval_view: str, yaw_range) -> str:
+    """An evaluation condition's part of a job id: the view, or ``yaw-0.80_-0.60`` for a yaw range."""
+    return eval_view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
 
 
 def train_yaw_range(task: str, view: str) -> list:
@@ -228,7 +241,7 @@ def expand(suite: Suite) -> list:
                       "seed": collect["seed"], "dart_sigma": collect["dart_sigma"], "workers": collect["workers"]}
             cjob = Job(id=f"collect/{task}/{view}", kind="collect", task=task, params=params, deps=[],
                        cpus=max(1, collect["workers"]))
-            cjob.config_hash = _hash({"kind": "collect", "task": task, **{k: v for k, v in params.items() if k != "workers"}})
+            cjob.config_hash = config_hash({"kind": "collect", "task": task, **{k: v for k, v in params.items() if k != "workers"}})
             jobs.append(cjob)
             for demos in spec["demo_counts"]:
                 for seed in spec["seeds"]:
@@ -238,7 +251,7 @@ def expand(suite: Suite) -> list:
                                "config": suite.train_config_path()}
                     tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
                                params=tparams, deps=[cjob.id], cpus=1, gpus=float(train["gpus"]))
-                    tjob.config_hash = _hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
+                    tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
                                               **{k: v for k, v in tparams.items() if k != "config"}})
                     jobs.append(tjob)
                     jobs += _eval_jobs(spec, task, view, demos, seed, tjob)
@@ -254,14 +267,15 @@ def _eval_jobs(spec, task, train_view, demos, seed, tjob) -> list:
     jobs = []
     for eval_view, yaw_range in conditions:
         episodes = ev["episodes"] if yaw_range is None else ood["episodes"]
-        name = eval_view if yaw_range is None else f"yaw{yaw_range[0]:+.2f}_{yaw_range[1]:+.2f}"
+        name = condition_name(eval_view, yaw_range)
         params = {"train_view": train_view, "demos": demos, "seed": seed, "eval_view": eval_view,
                   "yaw_range": yaw_range, "episodes": episodes, "env_seed": ev["env_seed"],
-                  "workers": ev["workers"], "lanes": ev["lanes"], "videos": ev["videos"], "policy": f"bc_{train_view}",
+                  "workers": ev["workers"], "lanes": ev["lanes"], "videos": ev["videos"],
+                  "policy": policy_name(train_view),
                   "train_yaw_range": train_yaw_range(task, train_view)}
         job = Job(id=f"eval/{task}/{train_view}/{demos}demos/seed{seed}/{name}", kind="eval", task=task,
                   params=params, deps=[tjob.id], cpus=max(1, ev["workers"]))
-        job.config_hash = _hash({"kind": "eval", "dep": tjob.config_hash,
+        job.config_hash = config_hash({"kind": "eval", "dep": tjob.config_hash,
                                  **{k: v for k, v in params.items() if k not in ("workers", "videos")}})
         jobs.append(job)
     return jobs
@@ -273,4 +287,4 @@ def count_jobs(jobs) -> dict:
 
 
 __all__ = ["DEFAULTS", "OOD_DEFAULTS", "SuiteError", "Job", "Suite", "load_suite", "parse_override", "expand", "count_jobs",
-           "train_yaw_range"]
+           "config_hash", "policy_name", "condition_name", "train_yaw_range"]

@@ -307,8 +307,9 @@ class MVEnv(ManipulationEnv):
     def _finger_qpos(self) -> np.ndarray:
         return np.array(self.sim.data.qpos[self.robots[0]._ref_gripper_joint_pos_indexes["right"]])
 
-    def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
-        """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
+    def _render_basecam_raw(self, width, height, **flags):
+        """``sim.render`` of the base camera in this env's GL context, with the poses up to
+        date (``flags``: ``depth=True`` or ``segmentation=True``); rows bottom first."""
         # robosuite makes an env's GL context current only when creating it: with several
         # envs in one process, render in the right one.
         self.sim._render_context_offscreen.gl_ctx.make_current()
@@ -318,7 +319,11 @@ class MVEnv(ManipulationEnv):
         model, data = self.sim.model._model, self.sim.data._data
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
-        rgb, zbuf = self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, depth=True)
+        return self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, **flags)
+
+    def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
+        """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
+        rgb, zbuf = self._render_basecam_raw(width, height, depth=True)
         extent = self.sim.model.stat.extent
         znear, zfar = self.sim.model.vis.map.znear * extent, self.sim.model.vis.map.zfar * extent
         return rgb[::-1], cam.zbuffer_to_metric(zbuf[::-1], znear, zfar).astype(np.float32)
@@ -330,11 +335,7 @@ class MVEnv(ManipulationEnv):
         """The MuJoCo geom seen at each base-camera pixel: int32 (H, W) geom ids, -1 where
         no geom is (or something other than a geom), row 0 at the top, pixel for pixel
         the image of :meth:`render_basecam` in the same state."""
-        self.sim._render_context_offscreen.gl_ctx.make_current()
-        model, data = self.sim.model._model, self.sim.data._data
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
-        seg = self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, segmentation=True)
+        seg = self._render_basecam_raw(width, height, segmentation=True)
         # (H, W, 2): MuJoCo object type and id per pixel, bottom row first
         ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
         return ids[::-1].astype(np.int32)
