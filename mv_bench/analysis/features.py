@@ -126,8 +126,8 @@ class SoftArgmaxReader:
     """Every ensemble member's soft-argmax keypoints and activation magnitudes for one
     observation of a :class:`~mv_bench.training.policy.CheckpointPolicy`.
 
-    Members are evaluated one at a time with a plain forward pass (an ensemble's own
-    forward is vmapped and its intermediate tensors cannot be recorded), on the
+    Members are evaluated one at a time (``EnsembleActor.forward_each``, whatever the
+    actor's batching: a vmapped forward's intermediate tensors cannot be recorded), on the
     observation processed exactly as the policy processes it. A policy with several
     soft-argmax pools (e.g. separate RGB and depth networks) has their channels
     concatenated in module order.
@@ -168,32 +168,27 @@ class SoftArgmaxReader:
             values; ``actions`` (M, A) each member's action for ``obs``.
         """
         import torch
-        from torch.func import functional_call
 
         from mv_bench.training.encoder import record_soft_argmax
 
         batch = self.policy.rollout_policy._prepare_observation(self.policy.prepare(obs))
         out = {k: [] for k in ("keypoints", "pixels", "activations", "actions")}
-        with torch.no_grad():
-            stacked = self.actor.stacked_state() if self.ensemble else None
-            for m in range(self.n_members):
-                with record_soft_argmax(self.net) as records:
-                    if self.ensemble:
-                        action = functional_call(self.net, {k: v[m] for k, v in stacked.items()}, (batch,))
-                    else:
-                        action = self.net(batch)
-                by_name = {r.name: r for r in records}
-                kps, pix, act = [], [], []
-                for name, (offset, stride) in self.pools:
-                    rec = by_name[name]
-                    kp = rec.keypoints[0].cpu().numpy().astype(float)
-                    kps.append(kp)
-                    pix.append(geo.keypoints_to_pixels(kp, rec.features.shape[-2:], offset, stride))
-                    act.append(rec.features[0].amax(dim=(-2, -1)).cpu().numpy().astype(float))
-                out["keypoints"].append(np.concatenate(kps))
-                out["pixels"].append(np.concatenate(pix))
-                out["activations"].append(np.concatenate(act))
-                out["actions"].append(action[0].cpu().numpy().astype(float))
+        with torch.no_grad(), record_soft_argmax(self.net) as records:
+            actions = self.actor.forward_each(batch) if self.ensemble else self.net(batch)[None]
+        n_pools = len(self.pools)
+        for m in range(self.n_members):
+            by_name = {r.name: r for r in records[m * n_pools:(m + 1) * n_pools]}
+            kps, pix, act = [], [], []
+            for name, (offset, stride) in self.pools:
+                rec = by_name[name]
+                kp = rec.keypoints[0].cpu().numpy().astype(float)
+                kps.append(kp)
+                pix.append(geo.keypoints_to_pixels(kp, rec.features.shape[-2:], offset, stride))
+                act.append(rec.features[0].amax(dim=(-2, -1)).cpu().numpy().astype(float))
+            out["keypoints"].append(np.concatenate(kps))
+            out["pixels"].append(np.concatenate(pix))
+            out["activations"].append(np.concatenate(act))
+            out["actions"].append(actions[m, 0].cpu().numpy().astype(float))
         return {k: np.stack(v) for k, v in out.items()}
 
 
@@ -219,17 +214,11 @@ def recording_window(trigger, distances, n_obs: int, steps: int) -> dict:
     return {"rule": rule, "anchor": anchor, "start": start, "stop": min(start + steps, n_obs)}
 
 
-def _body_pose(data, body_id) -> np.ndarray:
+def _pose(xmat, xpos) -> np.ndarray:
+    """A 4x4 world pose from MuJoCo's flat rotation matrix and position."""
     T = np.eye(4)
-    T[:3, :3] = data.xmat[body_id].reshape(3, 3)
-    T[:3, 3] = data.xpos[body_id]
-    return T
-
-
-def _site_pose(data, site_id) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = data.site_xmat[site_id].reshape(3, 3)
-    T[:3, 3] = data.site_xpos[site_id]
+    T[:3, :3] = np.reshape(xmat, (3, 3))
+    T[:3, 3] = xpos
     return T
 
 
@@ -312,8 +301,8 @@ def record_policy(env, policy, reader: SoftArgmaxReader, seeds, steps: int, log=
             rec.points.append(geo.reproject_keypoints(pix, o["basecam_depth"], camera, o["base_pose"]))
             rec.labels.append(geo.label_at(labels, pix))
             rec.activations.append(feats["activations"].reshape(-1))
-            rec.T_gripper.append(_site_pose(data, site))
-            rec.T_object.append(_body_pose(data, target))
+            rec.T_gripper.append(_pose(data.site_xmat[site], data.site_xpos[site]))
+            rec.T_object.append(_pose(data.xmat[target], data.xpos[target]))
             rec.T_camera.append(geo.camera_pose_world(camera, o["base_pose"]))
         rec.episodes.append({
             "seed": int(seed), "base_pose": [float(v) for v in observations[0]["base_pose"]], **window,
@@ -527,18 +516,6 @@ def summary_markdown(summary: dict) -> str:
     return head + "\n" + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n"
 
 
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 DEFINITIONS = {
     "feature": "one (ensemble member, soft-argmax channel) pair; named m<member>c<channel>",
     "activation_magnitude": "peak (max over the map) of the channel's last-conv ReLU feature map, the "
@@ -660,7 +637,7 @@ def write_outputs(out: str, results: dict, samples: dict, K, provenance: dict) -
         "policies": {key: {k: v for k, v in results[key].items() if k != "_draw"} for key, _ in POLICIES},
     }
     with open(paths[1], "w") as f:
-        json.dump(_jsonable(summary), f, indent=1)
+        json.dump(summary, f, indent=1, default=lambda o: o.tolist())  # numpy arrays and scalars
     with open(paths[2], "w") as f:
         f.write(summary_markdown(summary))
     return paths

@@ -85,10 +85,7 @@ def depth_at(depth_m, uv, edge_tol: float = DEPTH_EDGE_TOL) -> np.ndarray:
     depth_m = np.asarray(depth_m, dtype=float)
     h, w = depth_m.shape
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-    # the pixel that contains each point
-    col = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 1)
-    row = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 1)
-    nearest = depth_m[row, col]
+    nearest = label_at(depth_m, uv)  # the depth of the pixel that contains each point
     # pixel centres sit at index + 0.5: (c0, r0) is the top-left of the four around the point
     x, y = uv[:, 0] - 0.5, uv[:, 1] - 0.5
     c0, r0 = np.floor(x).astype(int), np.floor(y).astype(int)

@@ -130,7 +130,7 @@ class DatasetWriter:
                 os.remove(stale)
         else:
             os.makedirs(self.parts)
-            _atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+            atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
 
     @property
     def existing_demos(self) -> int:
@@ -210,7 +210,8 @@ def _write_demo(group, episode: dict) -> None:
             obs_group.create_dataset(key, data=stacked, **kwargs)
 
 
-def _atomic_write_text(path: str, text: str) -> None:
+def atomic_write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename: never half a file."""
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         f.write(text)

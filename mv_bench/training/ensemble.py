@@ -138,19 +138,25 @@ class EnsembleActor(nn.Module):
             return self.batching
         return "loop" if next(self.parameters()).device.type == "cpu" else "vmap"
 
+    def forward_each(self, obs_dict, goal_dict=None, shared=True):
+        """:meth:`forward` as a loop over the members (``batching="loop"``): the template
+        called once per member, in member order, on that member's slice of the stacked
+        parameters, so hooks on the template's modules see every member's plain tensors."""
+        state = {name: t.unbind(0) for name, t in self.stacked_state().items()}
+
+        def inputs(tensors, m):
+            return tensors if shared or tensors is None else {k: v[m] for k, v in tensors.items()}
+
+        return torch.stack([functional_call(self.template, {name: t[m] for name, t in state.items()},
+                                            (inputs(obs_dict, m),), {"goal_dict": inputs(goal_dict, m)})
+                            for m in range(self.n)])
+
     def forward(self, obs_dict, goal_dict=None, shared=True):
         """Every member's output: (n, B, ...). ``shared``: one batch for all members
         (tensors (B, ...)); else per-member batches (tensors (n, B, ...))."""
-        template = self.template
         if self.resolved_batching() == "loop":
-            state = {name: t.unbind(0) for name, t in self.stacked_state().items()}
-
-            def inputs(tensors, m):
-                return tensors if shared or tensors is None else {k: v[m] for k, v in tensors.items()}
-
-            return torch.stack([functional_call(template, {name: t[m] for name, t in state.items()},
-                                                (inputs(obs_dict, m),), {"goal_dict": inputs(goal_dict, m)})
-                                for m in range(self.n)])
+            return self.forward_each(obs_dict, goal_dict, shared)
+        template = self.template
 
         def member(state, obs, goal):
             return functional_call(template, state, (obs,), {"goal_dict": goal})
@@ -257,6 +263,12 @@ def build_members(algo, n: int, seed: int) -> list:
     return members
 
 
+def member_spread(members):
+    """The ensemble's spread of member actions (n, ..., A): the standard deviation across
+    members, averaged over the action dimensions; shape (...)."""
+    return members.std(axis=0).mean(axis=-1)
+
+
 class EnsemblePolicy(RolloutPolicy):
     """robomimic's ``RolloutPolicy`` for a :class:`BCEnsemble`: ``policy(ob)`` returns the
     members' mean action; the spread (standard deviation across members, averaged over
@@ -283,7 +295,7 @@ class EnsemblePolicy(RolloutPolicy):
             members = self.policy.get_member_actions(obs_dict=ob, goal_dict=goal)[:, 0]
         members = TensorUtils.to_numpy(members)
         self.last_member_actions = members
-        self.spreads.append(float(members.std(axis=0).mean()))
+        self.spreads.append(float(member_spread(members)))
         return members.mean(axis=0)
 
 

@@ -129,6 +129,8 @@ class CheckpointPolicy:
         import robomimic.utils.obs_utils as ObsUtils
         import robomimic.utils.tensor_utils as TensorUtils
 
+        from mv_bench.training.ensemble import member_spread
+
         rollout_policy = self.rollout_policy
         stats = rollout_policy.obs_normalization_stats
         prepared = []
@@ -143,7 +145,7 @@ class CheckpointPolicy:
             if self.is_ensemble:
                 members = TensorUtils.to_numpy(rollout_policy.policy.get_member_actions(obs_dict=batch))
                 rollout_policy.last_member_actions = members
-                self.last_spreads = members.std(axis=0).mean(axis=-1).astype(np.float64)
+                self.last_spreads = member_spread(members).astype(np.float64)
                 actions = members.mean(axis=0)
             else:
                 actions = TensorUtils.to_numpy(rollout_policy.policy.get_action(obs_dict=batch))

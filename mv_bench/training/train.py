@@ -500,8 +500,15 @@ def save_checkpoint(path, algo, config, env_meta, shape_meta, extra: dict) -> No
         model = {k: v.detach().cpu() for k, v in algo.serialize().items()}
     params = dict(model=model, config=config.dump(), algo_name=config.algo_name,
                   env_metadata=env_meta, shape_metadata=shape_meta, mv_bench=extra)
+    atomic_torch_save(params, path)
+
+
+def atomic_torch_save(obj, path: str) -> None:
+    """``torch.save`` through a temporary file and a rename: never half a file."""
+    import torch
+
     tmp = path + ".tmp"
-    torch.save(params, tmp)
+    torch.save(obj, tmp)
     os.replace(tmp, path)
 
 
@@ -566,9 +573,7 @@ class TrainState:
                  "optimizer": t.optimizer.state_dict(), "best": self.best.state,
                  "generators": [g.get_state() for g in t.generators],
                  "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
-        tmp = self.path + ".tmp"
-        torch.save(state, tmp)
-        os.replace(tmp, self.path)
+        atomic_torch_save(state, self.path)
 
     def load(self) -> dict | None:
         """Restore the saved state into the trainer; returns the loop state (for
@@ -615,6 +620,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     import robomimic.utils.obs_utils as ObsUtils
 
     from mv_bench.compat import robomimic as compat
+    from mv_bench.data.dataset import atomic_write_text
     from mv_bench.training.ensemble import member_seed
 
     compat.apply()
@@ -641,23 +647,23 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     if device.type == "cuda" and not torch.cuda.is_available():
         raise TrainError("--device cuda: CUDA is not available here")
 
-    algo = build_algo(config, shape_meta, device)
-    members = algo.nets["policy"].n
-    train_split = place_split(load_split(dataset, train_demos, obs_keys), device)
-    valid_split = place_split(load_split(dataset, valid_demos, obs_keys), device)
-    trainer = EnsembleTrainer(algo, train_split, valid_split, config.train.batch_size, seed, modalities)
-
     fingerprint = run_fingerprint(config, train_demos, valid_demos, patience)
     summary_path = os.path.join(output, "summary.json")
-    best = BestWeights(trainer.policy)
-    saved = TrainState(output, fingerprint, trainer, best)
-    start = saved.load() if resume else None
-    if resume and start is None and os.path.exists(summary_path):
+    if resume and not os.path.exists(os.path.join(output, TrainState.FILE)) and os.path.exists(summary_path):
         with open(summary_path) as f:
             finished = json.load(f)
         if finished.get("fingerprint") == fingerprint and os.path.exists(finished.get("checkpoint", "")):
             log(f"{PROG}: {output} holds this run, finished; nothing to do")
             return finished
+
+    algo = build_algo(config, shape_meta, device)
+    members = algo.nets["policy"].n
+    train_split = place_split(load_split(dataset, train_demos, obs_keys), device)
+    valid_split = place_split(load_split(dataset, valid_demos, obs_keys), device)
+    trainer = EnsembleTrainer(algo, train_split, valid_split, config.train.batch_size, seed, modalities)
+    best = BestWeights(trainer.policy)
+    saved = TrainState(output, fingerprint, trainer, best)
+    start = saved.load() if resume else None
     os.makedirs(output, exist_ok=True)
     with open(os.path.join(output, "config.json"), "w") as f:
         f.write(config.dump())
@@ -696,10 +702,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
         "resumed_after_epoch": start["epoch"] if start else None, "fingerprint": fingerprint,
     }
     save_checkpoint(summary["checkpoint"], algo, config, env_meta, shape_meta, summary)
-    tmp = summary_path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(summary, f, indent=1)
-    os.replace(tmp, summary_path)
+    atomic_write_text(summary_path, json.dumps(summary, indent=1))
     saved.remove()
     log(f"{PROG}: stopped after epoch {result['epochs']} ({'early' if result['stopped_early'] else 'max epochs'}), "
         f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}")
