@@ -43,6 +43,7 @@ import urllib.parse
 import numpy as np
 
 from mv_bench.benchmark.records import RecordError, load_records
+from mv_bench.benchmark.suite import policy_name
 
 PROG = "mv-bench report"
 #: the paper's names for the suite's BC policies and evaluation views
@@ -200,7 +201,7 @@ def training(train_records: list) -> list:
     lacks as None."""
     rows = []
     for r in train_records:
-        policy = f"bc_{r.get('train_view')}"
+        policy = policy_name(r.get("train_view"))
         best = r.get("best_epochs")
         rows.append({"suite": r.get("suite"), "task": r.get("task"), "policy": policy, "label": label(policy),
                      "train_view": r.get("train_view"), "demos": r.get("demos"), "seed": r.get("seed"),
@@ -289,32 +290,48 @@ def provenance_line(prov: dict) -> str:
             f"hardware: {hardware} · git: {commits}")
 
 
+LEADERBOARD_HEADER = ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds", "Episodes"]
+ROBUSTNESS_HEADER = ["Task", "Policy", "Demos", "Robustness", "Ranges", "Yaw span (rad)", "Width (rad)", "Seeds",
+                     "Episodes"]
+LEADERBOARD_NOTE = ("Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation "
+                    "over seeds; 95% CI: the Wilson interval of the success rate of all the episodes, which is what "
+                    "the episodes alone leave open.")
+ROBUSTNESS_NOTE = ("Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width "
+                   "(per range the mean over seeds)")
+
+
+def _plain(value):
+    return value
+
+
+def _leaderboard_cells(w, policy=label, view=lambda v: VIEW_NAMES.get(v, v), esc=_plain) -> list:
+    """One leaderboard row's cells after :data:`LEADERBOARD_HEADER`; ``policy``, ``view``
+    and ``esc`` format them for Markdown (default) or HTML."""
+    return [esc(w["task"]), policy(w["policy"]), DASH if w["demos"] is None else esc(w["demos"]),
+            view(w["eval_view"]), _fmt(w["success_mean"]), esc(_band_text(w["success_2sigma"], w["seeds"])),
+            esc(_ci_text(w)), esc(w["seeds"]), esc(w["episodes"])]
+
+
+def _robustness_cells(w, policy=label, esc=_plain) -> list:
+    """One robustness row's cells after :data:`ROBUSTNESS_HEADER` (see :func:`_leaderboard_cells`)."""
+    return [esc(w["task"]), policy(w["policy"]), DASH if w["demos"] is None else esc(w["demos"]),
+            _fmt(w["robustness"]), esc(w["ranges"]), f"[{w['yaw_lo']:+.2f}, {w['yaw_hi']:+.2f}]", _fmt(w["width_rad"]),
+            esc(w["seeds"]), esc(w["episodes"])]
+
+
 def markdown(rows: list, robust: list, prov: dict) -> str:
     """``leaderboard.md``: title, provenance line, the leaderboard and robustness tables."""
     suites = len(prov["suites"]) > 1
     lead = ["Suite"] if suites else []
-    table = [([w["suite"]] if suites else []) + [
-        w["task"], w["label"], DASH if w["demos"] is None else w["demos"],
-        VIEW_NAMES.get(w["eval_view"], w["eval_view"]), _fmt(w["success_mean"]),
-        _band_text(w["success_2sigma"], w["seeds"]), _ci_text(w), w["seeds"], w["episodes"]]
-        for w in rows]
+    table = [([w["suite"]] if suites else []) + _leaderboard_cells(w) for w in rows]
     out = ["# mv_bench leaderboard", "", provenance_line(prov), "",
-           "Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation over "
-           "seeds; 95% CI: the Wilson interval of the success rate of all the episodes, which is what the episodes "
-           "alone leave open. π_m / π_f: BC trained on multiview / fixed-view demos; T_m / T_f: evaluated in the "
-           "multiview / fixed-view task.", "",
-           _md_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds", "Episodes"],
-                     table)]
+           LEADERBOARD_NOTE + " π_m / π_f: BC trained on multiview / fixed-view demos; T_m / T_f: evaluated in the "
+           "multiview / fixed-view task.", "", _md_table(lead + LEADERBOARD_HEADER, table)]
     if robust:
-        table = [([w["suite"]] if suites else []) + [
-            w["task"], w["label"], DASH if w["demos"] is None else w["demos"], _fmt(w["robustness"]), w["ranges"],
-            f"[{w['yaw_lo']:+.2f}, {w['yaw_hi']:+.2f}]", _fmt(w["width_rad"]), w["seeds"], w["episodes"]]
-            for w in robust]
+        table = [([w["suite"]] if suites else []) + _robustness_cells(w) for w in robust]
         out += ["", "## View robustness", "",
-                "Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width "
-                "(per range the mean over seeds): the area under success vs yaw divided by the total width.", "",
-                _md_table(lead + ["Task", "Policy", "Demos", "Robustness", "Ranges", "Yaw span (rad)", "Width (rad)",
-                                  "Seeds", "Episodes"], table)]
+                ROBUSTNESS_NOTE + ": the area under success vs yaw divided by the total width.", "",
+                _md_table(lead + ROBUSTNESS_HEADER, table)]
     return "\n".join(out) + "\n"
 
 
@@ -664,26 +681,18 @@ def _features_html(out_dir: str) -> str:
 
 def _leaderboard_html(rows: list, multi: bool) -> str:
     lead = ["Suite"] if multi else []
-    body = [([_e(w["suite"])] if multi else []) + [
-        _e(w["task"]), _policy_html(w["policy"]), DASH if w["demos"] is None else _e(w["demos"]),
-        _view_html(w["eval_view"]), _fmt(w["success_mean"]), _e(_band_text(w["success_2sigma"], w["seeds"])),
-        _e(_ci_text(w)), _e(w["seeds"]), _e(w["episodes"])] for w in rows]
+    body = [([_e(w["suite"])] if multi else []) + _leaderboard_cells(w, _policy_html, _view_html, _e) for w in rows]
     k = len(lead)
-    return _html_table(lead + ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds",
-                               "Episodes"], body, numeric={k + 4, k + 5, k + 6, k + 7, k + 8})
+    return _html_table(lead + LEADERBOARD_HEADER, body, numeric={k + 4, k + 5, k + 6, k + 7, k + 8})
 
 
 def _robustness_html(robust: list, multi: bool) -> str:
     if not robust:
         return '<p class="note">No out-of-distribution (yaw-range) eval records.</p>'
     lead = ["Suite"] if multi else []
-    body = [([_e(w["suite"])] if multi else []) + [
-        _e(w["task"]), _policy_html(w["policy"]), DASH if w["demos"] is None else _e(w["demos"]),
-        _fmt(w["robustness"]), _e(w["ranges"]), f"[{w['yaw_lo']:+.2f}, {w['yaw_hi']:+.2f}]", _fmt(w["width_rad"]),
-        _e(w["seeds"]), _e(w["episodes"])] for w in robust]
+    body = [([_e(w["suite"])] if multi else []) + _robustness_cells(w, _policy_html, _e) for w in robust]
     k = len(lead)
-    return _html_table(lead + ["Task", "Policy", "Demos", "Robustness", "Ranges", "Yaw span (rad)", "Width (rad)",
-                               "Seeds", "Episodes"], body, numeric={k + 3, k + 4, k + 6, k + 7, k + 8})
+    return _html_table(lead + ROBUSTNESS_HEADER, body, numeric={k + 3, k + 4, k + 6, k + 7, k + 8})
 
 
 def _training_html(rows: list, multi: bool) -> str:
@@ -736,12 +745,11 @@ evaluated in the multiview / fixed-view task.</p>
 <h2>Provenance</h2>
 {prov_table}
 <h2>Leaderboard</h2>
-<p class="note">Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation
-over seeds; 95% CI: the Wilson interval of the success rate of all the episodes. Files: <a href="leaderboard.md">leaderboard.md</a>, <a href="leaderboard.csv">leaderboard.csv</a>.</p>
+<p class="note">{_e(LEADERBOARD_NOTE)} Files: <a href="leaderboard.md">leaderboard.md</a>,
+<a href="leaderboard.csv">leaderboard.csv</a>.</p>
 {_leaderboard_html(rows, multi)}
 <h2>View robustness</h2>
-<p class="note">Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width
-(per range the mean over seeds). File: <a href="robustness.csv">robustness.csv</a>.</p>
+<p class="note">{_e(ROBUSTNESS_NOTE)}. File: <a href="robustness.csv">robustness.csv</a>.</p>
 {_robustness_html(robust, multi)}
 <h2>Training</h2>
 <p class="note">One row per trained policy: epochs run, each member's best epoch (early stopping keeps its
@@ -770,7 +778,8 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     ``leaderboard``, ``robustness`` and ``training``. Raises :class:`ReportError` with no eval records,
     :class:`RecordError` for a file that is not a usable record, OSError when ``out_dir``
     cannot be written."""
-    records = load_records(runs_dir, kind="eval", suite=suite)
+    everything = load_records(runs_dir, suite=suite)
+    records = [r for r in everything if r["kind"] == "eval"]
     if not records:
         where = f"{runs_dir} (suite {suite})" if suite else runs_dir
         raise ReportError(f"no eval records under {where}")
@@ -789,7 +798,7 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     _write_csv(csv_path, LEADERBOARD_FIELDS, rows)
     robust_path = os.path.join(out_dir, "robustness.csv")
     _write_csv(robust_path, ROBUSTNESS_FIELDS, robust)
-    trained = training(load_records(runs_dir, kind="train", suite=suite))
+    trained = training([r for r in everything if r["kind"] == "train"])
     training_path = os.path.join(out_dir, "training.csv")
     _write_csv(training_path, TRAINING_FIELDS, trained)
     plots = make_plots(os.path.join(out_dir, "plots"), rows, curves)
