@@ -385,6 +385,7 @@ def synthetic_samples(rng, checkpoint, episodes=2, steps=3):
             rec.points.append(points)
             rec.labels.append(np.array(labels))
             rec.activations.append(np.arange(1.0, 7.0))
+            rec.activation_ranges.append(np.ones(6))
             rec.T_gripper.append(poses[0])
             rec.T_object.append(poses[1])
             rec.T_camera.append(T_WC)
@@ -426,6 +427,66 @@ def test_analysis_and_outputs_on_synthetic_samples(tmp_path):
     assert "| pi_m | m0c2 | gripper | 3 | 0.83 (5/6) |" in md and "fewer than 3" in md
 
 
+def test_a_dead_channel_at_the_image_centre_is_not_selected():
+    """A channel whose map is flat (zero after the ReLU, or any constant) has its keypoint
+    at the image centre, which the base camera's arc keeps on the workspace centre: here
+    it is on the object in every sample, with the highest mean activation (a constant map
+    of 7). Without the flat mask it is the first one selected; with it, it is left out."""
+    S, F = 25, 4
+    labels = np.full((S, F), LABEL_ELSEWHERE)
+    labels[:, 0] = LABEL_OBJECT  # the dead channel: on the object in all 25 samples
+    labels[:21, 1] = LABEL_OBJECT  # a live one, 21 of 25
+    labels[:24, 2] = LABEL_OBJECT  # a live one, 24 of 25
+    activations = np.tile([7.0, 3.0, 2.0, 5.0], (S, 1))
+    ranges = np.tile([0.0, 1.5, 0.9, 2.0], (S, 1))
+    flat = FT.flat_samples(ranges)
+    assert flat[:, 0].all() and not flat[:, 1:].any()
+    chosen, _, _, n_qual = FT.select_features(labels, activations, LABEL_OBJECT)  # the old rule
+    assert list(chosen) == [0, 1, 2] and n_qual == 3
+    chosen, hit, _, n_qual = FT.select_features(labels, activations, LABEL_OBJECT, flat=flat)
+    assert list(chosen) == [1, 2] and n_qual == 2 and hit[0] == 0.0
+    # flat in some samples only: those are misses, so 6 flat samples of 25 keep it below 20 of 25
+    partly = np.zeros((S, F), bool)
+    partly[:6, 1] = True
+    _, hit, _, n_qual = FT.select_features(labels, activations, LABEL_OBJECT, flat=partly)
+    assert hit[1] == pytest.approx(15 / 25) and n_qual == 2  # channels 0 (not flat here) and 2, not 1
+    assert FT.select_features(labels, activations, LABEL_OBJECT, flat=partly)[0].tolist() == [0, 2]
+    # a map whose range is within DEAD_EPS of flat is flat; one just above is not
+    assert FT.flat_samples([[FT.DEAD_EPS, 2 * FT.DEAD_EPS]]).tolist() == [[True, False]]
+
+
+def test_analysis_leaves_out_a_dead_feature_and_counts_it(tmp_path):
+    """In the synthetic samples, feature 5 (m1c2, elsewhere) is made dead and moved onto
+    the object in every sample at one fixed point (the workspace centre): it would be the
+    most active, perfectly consistent object feature; the analysis leaves it out of the
+    selection and the most-consistent lists, and the summary counts it."""
+    rng = np.random.default_rng(1)
+    ckpt = tmp_path / "fake.pth"
+    ckpt.write_bytes(b"weights")
+    rec, K, _ = synthetic_samples(rng, str(ckpt))
+    for i in range(len(rec.labels)):
+        rec.labels[i][5] = LABEL_OBJECT
+        rec.points[i][5] = [0.6, 0.1, 0.8]
+        rec.activation_ranges[i][5] = 0.0
+    res = FT.analyze(rec, "door_handle")
+    assert res["dead"] == {"count": 1, "features": ["m1c2"]} and res["flat_samples"] == len(rec.labels)
+    assert "m1c2" not in [f["feature"] for f in res["selected"]]
+    assert [f["feature"] for f in res["selected"]] == ["m0c2", "m0c1", "m0c0", "m1c0"]
+    assert all(c["feature"] != "m1c2" for lst in res["most_consistent"].values() for c in lst)
+    assert res["most_consistent"]["object"][0]["feature"] == "m1c0"
+    # the same samples with the feature live: it is selected first on the object (what the fix prevents)
+    for r in rec.activation_ranges:
+        r[5] = 1.0
+    live = FT.analyze(rec, "door_handle")
+    assert [f["feature"] for f in live["selected"] if f["label"] == "object"][0] == "m1c2"
+    assert live["dead"]["count"] == 0
+    # the count reaches summary.md
+    summary = {"task": "door", "episodes": 2, "steps": 3, "seeds": [0, 1], "date": "today",
+               "policies": {"pi_m": res, "pi_f": live}}
+    md = FT.summary_markdown(summary)
+    assert "left out of the selection): 1 (m1c2)" in md and "left out of the selection): 0;" in md
+
+
 # --------------------------------------------------------------------------------------
 # per-member keypoints
 # --------------------------------------------------------------------------------------
@@ -448,6 +509,15 @@ def test_reader_matches_the_policy_members_and_recording_refuses_only_vmap(check
         assert np.all(np.abs(feats["keypoints"]) <= 1) and np.all(feats["activations"] >= 0)
         px = feats["pixels"]
         assert np.all((px >= 5.5) & (px <= [57.5, 41.5]))
+    # a channel zeroed after the ReLU: a flat map (range 0, peak 0), its keypoint the centre
+    conv = next(m for m in FT.SoftArgmaxReader(pi_f).net.modules() if isinstance(m, E.MVPaperConv)).conv3
+    with torch.no_grad():
+        conv.weight[5] = 0.0
+        conv.bias[5] = -1.0
+    feats = FT.SoftArgmaxReader(pi_f)(obs)
+    assert feats["ranges"][0, 5] == 0.0 and feats["activations"][0, 5] == 0.0
+    np.testing.assert_allclose(feats["keypoints"][0, 5], [0.0, 0.0], atol=1e-6)
+    assert not FT.flat_samples(feats["ranges"]).all()
     actor = pi_m.rollout_policy.policy.nets["policy"]
     batch = pi_m.rollout_policy._prepare_observation(pi_m.prepare(obs))
     actor.batching = "vmap"

@@ -44,7 +44,10 @@ Procedure
    convolution's ReLU output, which the soft-argmax divides by its learned temperature
    and turns into the distribution whose mean is the keypoint (the larger the peak, the
    more sharply the channel responds to something in the image). Its unit is that of the
-   network's activations (unitless).
+   network's activations (unitless). The reader also reports each map's **range** (max
+   minus min): a map whose range is at most ``DEAD_EPS`` is *flat* (e.g. a channel that
+   is zero everywhere after the ReLU), its softmax is uniform and its keypoint is the
+   image centre whatever the image shows.
 4. **Reprojection.** A keypoint (x, y) in [-1, 1] is mapped to image pixels through the
    backbone's receptive field (:meth:`MVPaperConv.receptive_field`), then lifted to the
    world with the camera intrinsics, the observation's (normalised) depth image converted
@@ -54,9 +57,16 @@ Procedure
 5. **Labels.** Each keypoint is labelled gripper / object / elsewhere by the ground-truth
    segmentation of the base camera at the pixel that contains it
    (``MVEnv.basecam_labels``).
-6. **Selection and spread.** Over the S = episodes x steps samples, a feature's hit
-   fraction for a label is the fraction of samples labelled so; its mean activation is
-   the mean over all S samples. For each policy the ``TOP_K`` = 3 features with the
+6. **Selection and spread.** A sample in which a feature's map is flat carries no
+   location: its keypoint is the image centre, and the base camera on its arc always
+   looks at the workspace centre, so a flat channel would land on the same scene point
+   in every view and look perfectly view-consistent. Such samples never count as hits,
+   and a feature whose map is flat in every sample is **dead**: it is left out of the
+   selection and of the "most often on a label" lists, and ``summary.json`` /
+   ``summary.md`` say how many were left out. Over the S = episodes x steps samples, a
+   feature's hit fraction for a label is the fraction of samples labelled so (flat
+   samples excluded from the hits, not from S); its mean activation is the mean over
+   all S samples. For each policy the ``TOP_K`` = 3 features with the
    highest mean activation among those on the gripper in at least ``MIN_HIT_FRACTION`` =
    80 % of the samples (the paper's 20 of 25) are kept, and likewise 3 on the object. Each
    one's spread is the unbiased sample covariance of its 3D positions on that label
@@ -110,6 +120,9 @@ GRASP_RADIUS = 0.05
 MIN_HIT_FRACTION = 0.8
 #: features kept per label and policy
 TOP_K = 3
+#: a feature map whose max - min is at most this is flat (no location: a uniform softmax,
+#: the keypoint at the image centre); a feature flat in every sample is dead
+DEAD_EPS = 1e-6
 DEFAULT_SEED = 1000
 #: summary keys and figure titles of the two policies, in the figure's row order
 POLICIES = (("pi_f", r"$\pi_f$ (fixed-view)"), ("pi_m", r"$\pi_m$ (multiview)"))
@@ -165,29 +178,33 @@ class SoftArgmaxReader:
             dict of numpy arrays, M members, C channels (all pools), A action dims:
             ``keypoints`` (M, C, 2) soft-argmax (x, y) in [-1, 1]; ``pixels`` (M, C, 2)
             image pixel coordinates (u, v); ``activations`` (M, C) peak feature-map
-            values; ``actions`` (M, A) each member's action for ``obs``.
+            values; ``ranges`` (M, C) each map's max - min (0 for a flat map);
+            ``actions`` (M, A) each member's action for ``obs``.
         """
         import torch
 
         from mv_bench.training.encoder import record_soft_argmax
 
         batch = self.policy.rollout_policy._prepare_observation(self.policy.prepare(obs))
-        out = {k: [] for k in ("keypoints", "pixels", "activations", "actions")}
+        out = {k: [] for k in ("keypoints", "pixels", "activations", "ranges", "actions")}
         with torch.no_grad(), record_soft_argmax(self.net) as records:
             actions = self.actor.forward_each(batch) if self.ensemble else self.net(batch)[None]
         n_pools = len(self.pools)
         for m in range(self.n_members):
             by_name = {r.name: r for r in records[m * n_pools:(m + 1) * n_pools]}
-            kps, pix, act = [], [], []
+            kps, pix, act, rng = [], [], [], []
             for name, (offset, stride) in self.pools:
                 rec = by_name[name]
                 kp = rec.keypoints[0].cpu().numpy().astype(float)
                 kps.append(kp)
                 pix.append(geo.keypoints_to_pixels(kp, rec.features.shape[-2:], offset, stride))
-                act.append(rec.features[0].amax(dim=(-2, -1)).cpu().numpy().astype(float))
+                peak, low = rec.features[0].amax(dim=(-2, -1)), rec.features[0].amin(dim=(-2, -1))
+                act.append(peak.cpu().numpy().astype(float))
+                rng.append((peak - low).cpu().numpy().astype(float))
             out["keypoints"].append(np.concatenate(kps))
             out["pixels"].append(np.concatenate(pix))
             out["activations"].append(np.concatenate(act))
+            out["ranges"].append(np.concatenate(rng))
             out["actions"].append(actions[m, 0].cpu().numpy().astype(float))
         return {k: np.stack(v) for k, v in out.items()}
 
@@ -237,6 +254,7 @@ class PolicySamples:
     points: list = field(default_factory=list)  # (S, F, 3) world, NaN without depth
     labels: list = field(default_factory=list)  # (S, F) LABEL_*
     activations: list = field(default_factory=list)  # (S, F)
+    activation_ranges: list = field(default_factory=list)  # (S, F) max - min of each map
     T_gripper: list = field(default_factory=list)  # (S, 4, 4) grip site
     T_object: list = field(default_factory=list)  # (S, 4, 4) first task-object body
     T_camera: list = field(default_factory=list)  # (S, 4, 4) optical frame
@@ -244,7 +262,8 @@ class PolicySamples:
     def arrays(self) -> dict:
         """The per-sample lists as numpy arrays (shapes as commented above)."""
         return {k: np.asarray(getattr(self, k)) for k in ("episode", "step", "pixels", "points", "labels",
-                                                          "activations", "T_gripper", "T_object", "T_camera")}
+                                                          "activations", "activation_ranges", "T_gripper",
+                                                          "T_object", "T_camera")}
 
 
 def record_policy(env, policy, reader: SoftArgmaxReader, seeds, steps: int, log=print) -> PolicySamples:
@@ -301,6 +320,7 @@ def record_policy(env, policy, reader: SoftArgmaxReader, seeds, steps: int, log=
             rec.points.append(geo.reproject_keypoints(pix, o["basecam_depth"], camera, o["base_pose"]))
             rec.labels.append(geo.label_at(labels, pix))
             rec.activations.append(feats["activations"].reshape(-1))
+            rec.activation_ranges.append(feats["ranges"].reshape(-1))
             rec.T_gripper.append(_pose(data.site_xmat[site], data.site_xpos[site]))
             rec.T_object.append(_pose(data.xmat[target], data.xpos[target]))
             rec.T_camera.append(geo.camera_pose_world(camera, o["base_pose"]))
@@ -319,20 +339,33 @@ def record_policy(env, policy, reader: SoftArgmaxReader, seeds, steps: int, log=
 # --------------------------------------------------------------------------------------
 # selection and spread
 # --------------------------------------------------------------------------------------
-def select_features(labels, activations, label: int, count: int = TOP_K, min_fraction: float = MIN_HIT_FRACTION):
+def flat_samples(ranges, eps: float = DEAD_EPS) -> np.ndarray:
+    """(S, F) bool: the samples in which a feature's map is flat (max - min <= ``eps``)."""
+    return np.asarray(ranges, dtype=float) <= eps
+
+
+def select_features(labels, activations, label: int, count: int = TOP_K, min_fraction: float = MIN_HIT_FRACTION,
+                    flat=None):
     """The features on ``label`` in at least ``min_fraction`` of the samples, highest mean
     activation first, at most ``count``.
 
     Args:
         labels: (S, F) per-sample labels; activations: (S, F).
+        flat: (S, F) bool, the samples whose map is flat (:func:`flat_samples`), or None
+            (none flat). A flat sample is never a hit, and a feature flat in every sample
+            (dead) never qualifies.
 
     Returns:
         (selected feature indices, hit fraction (F,), mean activation (F,), number qualifying).
     """
     labels, activations = np.asarray(labels), np.asarray(activations, dtype=float)
-    hit = (labels == label).mean(axis=0)
+    flat = np.zeros(labels.shape, bool) if flat is None else np.asarray(flat, bool)
+    if flat.shape != labels.shape:
+        raise ValueError(f"flat has shape {flat.shape}, labels {labels.shape}")
+    hit = ((labels == label) & ~flat).mean(axis=0)
     mean_act = activations.mean(axis=0)
-    qualifying = np.flatnonzero(hit >= min_fraction - 1e-12)
+    dead = flat.all(axis=0)
+    qualifying = np.flatnonzero((hit >= min_fraction - 1e-12) & ~dead)
     order = qualifying[np.argsort(-mean_act[qualifying], kind="stable")]
     return order[:count], hit, mean_act, len(qualifying)
 
@@ -345,23 +378,32 @@ def analyze(samples: PolicySamples, object_body: str) -> dict:
 
     a = samples.arrays()
     n_samples, n_features = a["labels"].shape
+    if a["activation_ranges"].shape != (n_samples, n_features):
+        raise ValueError(f"activation_ranges has shape {a['activation_ranges'].shape}, labels {(n_samples, n_features)}")
+    flat = flat_samples(a["activation_ranges"])
+    dead = np.flatnonzero(flat.all(axis=0))
+    dead_set = set(dead.tolist())
+    name = lambda f: f"m{f // samples.n_channels}c{f % samples.n_channels}"  # noqa: E731
     result = {"checkpoint": os.path.abspath(samples.checkpoint), "sha256": _sha256(samples.checkpoint),
               "members": samples.n_members, "channels_per_member": samples.n_channels,
-              "features": n_features, "samples": n_samples, "qualifying": {}, "most_consistent": {}, "selected": [],
+              "features": n_features, "samples": n_samples,
+              "dead": {"count": int(len(dead)), "features": [name(f) for f in dead]},
+              "flat_samples": int(flat.sum()), "qualifying": {}, "most_consistent": {}, "selected": [],
               "episodes": [{k: v for k, v in e.items() if k != "image"} for e in samples.episodes], "_draw": []}
     for label, frame_key, frame_name in ((LABEL_GRIPPER, "T_gripper", "gripper (grip site)"),
                                          (LABEL_OBJECT, "T_object", f"object ({object_body})")):
-        chosen, hit, mean_act, n_qual = select_features(a["labels"], a["activations"], label)
+        chosen, hit, mean_act, n_qual = select_features(a["labels"], a["activations"], label, flat=flat)
         result["qualifying"][LABEL_NAMES[label]] = n_qual
-        # the features most often on this label, qualifying or not: what a threshold hides
+        # the live features most often on this label, qualifying or not: what a threshold hides
+        live = [f for f in np.argsort(-hit, kind="stable") if f not in dead_set]
         result["most_consistent"][LABEL_NAMES[label]] = [
-            {"feature": f"m{f // samples.n_channels}c{f % samples.n_channels}", "hit_fraction": float(hit[f]),
-             "mean_activation": float(mean_act[f])} for f in np.argsort(-hit, kind="stable")[:TOP_K]]
+            {"feature": name(f), "hit_fraction": float(hit[f]), "mean_activation": float(mean_act[f])}
+            for f in live[:TOP_K]]
         for f in chosen:
             pts = a["points"][:, f]
-            on = (a["labels"][:, f] == label) & np.all(np.isfinite(pts), axis=1)
+            on = (a["labels"][:, f] == label) & ~flat[:, f] & np.all(np.isfinite(pts), axis=1)
             local = geo.to_frame(pts[on], a[frame_key][on])
-            entry = {"feature": f"m{f // samples.n_channels}c{f % samples.n_channels}",
+            entry = {"feature": name(f),
                      "member": int(f // samples.n_channels), "channel": int(f % samples.n_channels),
                      "label": LABEL_NAMES[label], "frame": frame_name, "mean_activation": float(mean_act[f]),
                      "hit_fraction": float(hit[f]), "hits": int(round(hit[f] * n_samples)),
@@ -500,7 +542,9 @@ def summary_markdown(summary: dict) -> str:
                         f"{f['hit_fraction']:.2f} ({f['hits']}/{pol['samples']}) | {vol} |")
         counts = pol["qualifying"]
         notes.append(f"- {key}: `{pol['checkpoint']}`, {pol['members']} member(s) x {pol['channels_per_member']} "
-                     f"channels = {pol['features']} features; qualifying (hit fraction >= {MIN_HIT_FRACTION:g}): "
+                     f"channels = {pol['features']} features"
+                     + _dead_text(pol)
+                     + f"; qualifying (hit fraction >= {MIN_HIT_FRACTION:g}): "
                      f"{counts['gripper']} on the gripper, {counts['object']} on the object"
                      + ("" if min(counts.values()) >= TOP_K else f" (fewer than {TOP_K} on some label: only those "
                         "that qualify are listed)")
@@ -516,6 +560,17 @@ def summary_markdown(summary: dict) -> str:
     return head + "\n" + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n"
 
 
+def _dead_text(pol: dict) -> str:
+    """``summary.md``'s words on a policy's dead features (a summary without the count, from
+    before it was kept, says nothing)."""
+    dead = pol.get("dead")
+    if dead is None:
+        return ""
+    names = f" ({', '.join(dead['features'])})" if dead["count"] else ""
+    return (f"; dead (a flat map in every sample, so its keypoint is the image centre; left out of the selection): "
+            f"{dead['count']}{names}")
+
+
 DEFINITIONS = {
     "feature": "one (ensemble member, soft-argmax channel) pair; named m<member>c<channel>",
     "activation_magnitude": "peak (max over the map) of the channel's last-conv ReLU feature map, the "
@@ -528,7 +583,9 @@ DEFINITIONS = {
                     "T_WB(base_pose) @ T_base_camera",
     "label": "ground-truth segmentation of the base camera at the pixel containing the keypoint",
     "selection": f"top {TOP_K} by mean activation (over all samples) among features with hit fraction >= "
-                 f"{MIN_HIT_FRACTION} on the label",
+                 f"{MIN_HIT_FRACTION} on the label; a sample whose feature map is flat (max - min <= {DEAD_EPS:g}) "
+                 "is never a hit, and a feature flat in every sample (dead: its keypoint is the image centre, which "
+                 "the base camera's arc always points at the workspace centre) is left out",
     "spread": "unbiased sample covariance (m^2) of the feature's on-label 3D positions in the gripper's (grip "
               "site) or object's frame at each sample's step; volume_2sigma_cm3 = 4/3 pi prod(2 sqrt(eig)) in cm^3",
 }
