@@ -1,0 +1,172 @@
+"""``findings.md`` and the Findings section of ``index.html``, both from the one model of
+:mod:`mv_bench.benchmark.findings` (a list of :class:`~mv_bench.benchmark.findings.SuiteFindings`).
+
+The table of a finding has one row per part, its cells defined once (:func:`part_cells`)
+and formatted for Markdown or HTML.
+"""
+from __future__ import annotations
+
+import html
+import re
+
+from mv_bench.benchmark import findings as FD
+
+TITLE = "Findings: does the paper's finding reproduce?"
+PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per seed", "Mean", "2 SE", "Mean ± 2 SE",
+               "Verdict"]
+#: the columns of PART_HEADER holding numbers (right-aligned in HTML)
+NUMERIC = {2, 3, 5, 6, 7, 8}
+INTRO = (f"Computed by mv-bench report from the eval records only, by the rules in docs/benchmark.md (\"Findings and "
+         f"their verdict rules\"), which were fixed before any evidence run. F1, F2, F4: per BC seed s, π_m's success "
+         f"rate minus π_f's (seed s) on the same episodes (same env seed, episode index and base yaw). F3: per seed, "
+         f"a contrast of one policy's success over groups of yaw ranges. Then the mean ± 2 SE over seeds, with "
+         f"SE = sd(ddof=1)/√n and δ = {FD.DELTA:.2f}. With few seeds, ±2 SE is narrower than a 95% interval. "
+         f"\"no data\" is not a verdict: it means the records lack something the quantity needs.")
+CSS = """
+.verdict{font-weight:600;padding:0 .35rem;border-radius:3px;white-space:nowrap}
+.v-reproduced{background:#d3f0d8;color:#0b5d1e}.v-not-reproduced{background:#f8d7da;color:#842029}
+.v-inconclusive{background:#fff3cd;color:#664d03}.v-no-data{background:#e9ecef;color:#495057}
+.finding{margin:1rem 0 1.4rem}.finding h4{margin:.2rem 0}
+"""
+
+
+def _num(value, digits=3, sign=True) -> str:
+    if value is None:
+        return "n/a"
+    return f"{value:+.{digits}f}" if sign else f"{value:.{digits}f}"
+
+
+def _episodes_text(episodes: list) -> str:
+    if not episodes:
+        return "—"
+    return str(episodes[0]) if len(set(episodes)) == 1 else ", ".join(str(n) for n in episodes)
+
+
+def part_cells(part: FD.Part) -> list:
+    """One part's plain-text cells after :data:`PART_HEADER`."""
+    per_seed = ", ".join(f"s{s} {_num(v)}" for s, v in zip(part.seeds, part.values)) or "—"
+    two_se = None if part.se is None else FD.Z * part.se
+    ci = "n/a" if part.lo is None else f"[{_num(part.lo)}, {_num(part.hi)}]"
+    return [part.label, part.quantity, "—" if part.demos is None else str(part.demos), str(len(part.values)),
+            per_seed, _episodes_text(part.episodes), _num(part.mean), _num(two_se, sign=False), ci, part.verdict]
+
+
+def rule_lines(finding: FD.Finding) -> list:
+    """The distinct rules of a finding's parts, one line each: (rule kind, text)."""
+    seen = []
+    for p in finding.parts:
+        if (p.rule.kind, p.rule.text) not in seen:
+            seen.append((p.rule.kind, p.rule.text))
+    return seen
+
+
+def notes(finding: FD.Finding) -> list:
+    """(part label, note) for every note of the finding's parts."""
+    return [(p.label, n) for p in finding.parts for n in p.notes]
+
+
+def summary_lines(model: list) -> list:
+    """One line per (suite, finding): its verdict and its parts' (for the command's output)."""
+    lines = []
+    for sf in model:
+        where = f"[{sf.suite}] " if sf.suite is not None else ""
+        for f in sf.findings:
+            parts = ", ".join(f"{p.label}: {p.verdict}" for p in f.parts)
+            lines.append(f"{where}{f.key} {f.title}: {f.verdict} ({parts})")
+    return lines
+
+
+# --------------------------------------------------------------------------- Markdown
+
+
+def _md_cell(text) -> str:
+    return re.sub(r"([\\|<>])", r"\\\1", str(text)).replace("\n", " ")
+
+
+def _md_table(header, rows) -> str:
+    out = ["| " + " | ".join(_md_cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(out)
+
+
+_NO_SUITE = "No suite with records of BC policies (π_m, π_f): every finding has no data"
+
+
+def _suite_heading(sf: FD.SuiteFindings, name=str) -> str:
+    """The heading of a suite's findings; ``name`` formats the suite's name."""
+    if sf.suite is None:
+        return _NO_SUITE
+    return f"Suite {name(sf.suite)} ({sf.records} eval record{'s' if sf.records != 1 else ''})"
+
+
+def markdown(model: list) -> str:
+    """``findings.md``."""
+    out = [f"# {TITLE}", "", INTRO, ""]
+    for sf in model:
+        out += [f"## {_suite_heading(sf)}", "",
+                _md_table(["Finding", "Verdict"], [[f"{f.key}: {f.title}", f.verdict] for f in sf.findings]), ""]
+        for f in sf.findings:
+            out += [f"### {f.key}: {f.title}: **{f.verdict}**", "", f"Paper: {f.claim}.", ""]
+            out += [f"- Rule ({kind.replace('_', ' ')}): {text}." for kind, text in rule_lines(f)]
+            if len(f.parts) > 1:
+                out.append(f"- The finding: {FD.COMBINE_TEXT}.")
+            out += ["", _md_table(PART_HEADER, [part_cells(p) for p in f.parts]), ""]
+            found = notes(f)
+            if found:
+                out += ["Notes:", ""] + [f"- {label}: {_md_cell(n)}" for label, n in found] + [""]
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+# --------------------------------------------------------------------------- HTML
+
+_SYMBOLS = (("π_m", "π<sub>m</sub>"), ("π_f", "π<sub>f</sub>"), ("T_m", "T<sub>m</sub>"), ("T_f", "T<sub>f</sub>"),
+            ("b_φ", "b<sub>φ</sub>"))
+
+
+def _h(text) -> str:
+    """Escaped text with the paper's symbols subscripted."""
+    out = html.escape(str(text), quote=True)
+    for plain, marked in _SYMBOLS:
+        out = out.replace(plain, marked)
+    return out
+
+
+def verdict_html(verdict: str) -> str:
+    return f'<span class="verdict v-{verdict.replace(" ", "-")}">{_h(verdict)}</span>'
+
+
+def _table(header, rows, numeric=()) -> str:
+    head = "".join(f"<th>{h}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f'<td class="num">{c}</td>' if i in numeric else f"<td>{c}</td>"
+                                    for i, c in enumerate(row)) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def section_html(model: list) -> str:
+    """The body of the page's Findings section (after its ``<h2>``)."""
+    out = [f'<p class="note">{_h(INTRO)} File: <a href="findings.md">findings.md</a>.</p>']
+    for sf in model:
+        heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, lambda n: html.escape(n, quote=True))
+        out.append(f"<h3>{heading}</h3>")
+        out.append(_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict)]
+                                                   for f in sf.findings]))
+        for f in sf.findings:
+            rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
+            if len(f.parts) > 1:
+                rules += f"<li>The finding: {_h(FD.COMBINE_TEXT)}.</li>"
+            rows = []
+            for p in f.parts:
+                cells = [_h(c) for c in part_cells(p)]
+                cells[-1] = verdict_html(p.verdict)
+                rows.append(cells)
+            found = notes(f)
+            note_html = ("<ul class=\"note\">" + "".join(f"<li>{_h(label)}: {_h(n)}</li>" for label, n in found)
+                         + "</ul>") if found else ""
+            out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict)}</h4>'
+                       f'<p class="note">Paper: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
+                       f"{_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
+    return "\n".join(out)
+
+
+__all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
+           "verdict_html", "section_html"]
