@@ -269,3 +269,48 @@ def test_one_seed_is_inconclusive_whatever_the_value():
     door = _part(found["F1"], "Door")
     assert door.values == pytest.approx([0.2]) and door.se is None and door.verdict == FD.INCONCLUSIVE
     assert all(f.verdict == FD.INCONCLUSIVE for f in found.values())
+
+
+# --------------------------------------------------------------------------- in the report
+
+
+class _Text(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.text = []
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def test_report_writes_findings_md_and_the_page_section(tmp_path, capsys):
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    for r in scenario(FD.REPRODUCED):
+        records.write_record(records.record_path(runs, SUITE, r["job"]), r)
+    result = report.write_report(runs, out)
+    with open(result["findings_md"], encoding="utf-8") as f:
+        md = f.read()
+    assert os.path.basename(result["findings_md"]) == "findings.md"
+    assert "| Door | π_m − π_f in T_m | 200 | 3 | s1 +0.200, s2 +0.400, s3 +0.300 | 10 | +0.300 | 0.115 | " \
+           "[+0.185, +0.415] | reproduced |" in md
+    assert "### F4: Lift: little difference in T_m: **reproduced**" in md
+    assert FD.BOUNDED_LOSS.text in md and FD.COMBINE_TEXT in md
+    with open(result["index_html"], encoding="utf-8") as f:
+        page = f.read()
+    section = page[page.index("<h2>Findings</h2>"):page.index("<h2>Leaderboard</h2>")]
+    parser = _Text()
+    parser.feed(section)
+    text = "".join(parser.text)
+    assert "s1 +0.200, s2 +0.400, s3 +0.300" in text and "[+0.185, +0.415]" in text
+    # the summary table's 4, each finding's heading's 4, and the parts' 2 + 4 + 4 + 1
+    assert section.count('class="verdict v-reproduced"') == 4 + 4 + 11
+    assert 'href="findings.md"' in section
+    # the same model gives both: every part's cells appear in the page's text
+    for sf in result["findings"]:
+        for f in sf.findings:
+            for p in f.parts:
+                for cell in FR.part_cells(p):
+                    assert cell in text or cell.replace("_", "") in text.replace("_", ""), cell
+    assert report.run(argparse.Namespace(runs=runs, out=out, suite=None)) == 0
+    printed = capsys.readouterr().out
+    assert "[synthetic] F1 π_m > π_f in T_m (Door, PickAndInsert): reproduced" in printed

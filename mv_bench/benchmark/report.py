@@ -6,6 +6,9 @@ Input: the ``eval`` run records under ``--runs`` (see :mod:`mv_bench.benchmark.r
 Output, in ``--out``::
 
     leaderboard.md        provenance line, the leaderboard and the view-robustness table
+    findings.md           the paper's findings F1-F4: per-seed paired differences, mean
+                          ± 2 SE and a verdict by the rules of docs/benchmark.md
+                          (:mod:`mv_bench.benchmark.findings`)
     leaderboard.csv       one row per (suite, task, policy, train_view, eval_view, demos)
     robustness.csv        one row per (suite, task, policy, demos)
     training.csv          one row per trained policy (the ``train`` records): epochs, best
@@ -42,6 +45,8 @@ import urllib.parse
 
 import numpy as np
 
+from mv_bench.benchmark import findings as _findings
+from mv_bench.benchmark import findings_render as _findings_render
 from mv_bench.benchmark.records import RecordError, load_records
 from mv_bench.benchmark.suite import policy_name
 
@@ -513,6 +518,7 @@ figure{margin:1rem 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{
 .gif{image-rendering:pixelated;width:128px;border:1px solid #ccc}.missing{color:#b00}
 details{margin:.6rem 0}summary{cursor:pointer;font-weight:600}code{background:#f1f3f5;padding:0 .2rem}
 """
+_CSS += _findings_render.CSS
 
 
 def _e(text) -> str:
@@ -718,8 +724,9 @@ def _training_html(rows: list, multi: bool) -> str:
 
 
 def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_dir: str,
-         trained: list = ()) -> str:
-    """The whole ``index.html`` (self-contained apart from the relative image/video links)."""
+         trained: list = (), findings_html: str = "") -> str:
+    """The whole ``index.html`` (self-contained apart from the relative image/video links);
+    ``findings_html``: the Findings section's body (:func:`findings_render.section_html`)."""
     multi = len(prov["suites"]) > 1
     hardware = "<br>".join(_e(hardware_text(h) + (f" — {h['platform']}" if h.get("platform") else ""))
                            for h in prov["hardware"]) or "unknown"
@@ -744,6 +751,8 @@ def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_d
 evaluated in the multiview / fixed-view task.</p>
 <h2>Provenance</h2>
 {prov_table}
+<h2>Findings</h2>
+{findings_html or '<p class="note">No findings computed.</p>'}
 <h2>Leaderboard</h2>
 <p class="note">{_e(LEADERBOARD_NOTE)} Files: <a href="leaderboard.md">leaderboard.md</a>,
 <a href="leaderboard.csv">leaderboard.csv</a>.</p>
@@ -775,9 +784,10 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     report into ``out_dir`` (see module docstring). Returns ``leaderboard_md`` (the
     markdown text), the paths ``leaderboard_md_path``, ``leaderboard_csv``,
     ``robustness_csv``, ``training_csv``, ``index_html`` and ``plots`` (list), and the rows
-    ``leaderboard``, ``robustness`` and ``training``. Raises :class:`ReportError` with no eval records,
-    :class:`RecordError` for a file that is not a usable record, OSError when ``out_dir``
-    cannot be written."""
+    ``leaderboard``, ``robustness`` and ``training``; ``findings`` (the model of
+    :func:`mv_bench.benchmark.findings.findings`) and ``findings_md`` (its path). Raises
+    :class:`ReportError` with no eval records, :class:`RecordError` for a file that is not
+    a usable record, OSError when ``out_dir`` cannot be written."""
     everything = load_records(runs_dir, suite=suite)
     records = [r for r in everything if r["kind"] == "eval"]
     if not records:
@@ -802,12 +812,17 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     training_path = os.path.join(out_dir, "training.csv")
     _write_csv(training_path, TRAINING_FIELDS, trained)
     plots = make_plots(os.path.join(out_dir, "plots"), rows, curves)
+    found = _findings.findings(records)
+    findings_path = os.path.join(out_dir, "findings.md")
+    with open(findings_path, "w", encoding="utf-8") as f:
+        f.write(_findings_render.markdown(found))
     index = os.path.join(out_dir, "index.html")
     with open(index, "w", encoding="utf-8") as f:
-        f.write(page(records, rows, robust, plots, prov, out_dir, trained))
+        f.write(page(records, rows, robust, plots, prov, out_dir, trained, _findings_render.section_html(found)))
     return {"leaderboard_md": text, "leaderboard_md_path": md_path, "leaderboard_csv": csv_path,
             "robustness_csv": robust_path, "training_csv": training_path, "index_html": index,
-            "plots": [p for p, _ in plots], "leaderboard": rows, "robustness": robust, "training": trained}
+            "plots": [p for p, _ in plots], "leaderboard": rows, "robustness": robust, "training": trained,
+            "findings": found, "findings_md": findings_path}
 
 
 def add_arguments(parser) -> None:
@@ -830,6 +845,9 @@ def run(args) -> int:
         print(f"{PROG}: error: cannot write the report to {args.out}: {err.strerror or err}", file=sys.stderr)
         return 2
     print(result["leaderboard_md"], end="")
+    print("\nFindings (" + result["findings_md"] + "):")
+    for line in _findings_render.summary_lines(result["findings"]):
+        print("  " + line)
     print(f"\nreport: {result['index_html']}")
     return 0
 
