@@ -551,6 +551,8 @@ def check_outputs(out, episodes, steps, members=(2, 1)):
         for ep in pol["episodes"]:
             assert ep["rule"] in ("close", "closest_approach") and ep["stop"] - ep["start"] == steps
         assert set(pol["qualifying"]) == {"gripper", "object"}
+        assert pol["dead"]["count"] == len(pol["dead"]["features"])
+        assert 0 <= pol["flat_samples"] <= pol["features"] * pol["samples"]
         assert len(pol["selected"]) <= 6
         for feat in pol["selected"]:
             assert feat["hit_fraction"] >= 0.8 and feat["label"] in ("gripper", "object")
@@ -562,6 +564,7 @@ def check_outputs(out, episodes, steps, members=(2, 1)):
     with open(os.path.join(out, "summary.md")) as f:
         md = f.read()
     assert "| policy | feature | label | mean activation | hit fraction | 2σ volume (cm^3) |" in md
+    assert md.count("left out of the selection): ") == 2
     return summary
 
 
