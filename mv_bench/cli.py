@@ -37,8 +37,9 @@ def _tasks(names):
 
 def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
     """Save basecam images of each task at each base yaw offset (noise off), at the
-    policy's 64x48 and larger for people, one montage per task (a row of yaws) and one of
-    all tasks (``montage.png``). Returns the paths."""
+    policy's 64x48 and larger for people, one montage per task (a row of yaws, each a
+    large view beside the policy's 64x48 image scaled up to the same size, pixel for
+    pixel) and one of all tasks (``montage.png``). Returns the paths."""
     import imageio
     import numpy as np
 
@@ -57,7 +58,9 @@ def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
             imageio.imwrite(stem + "_64x48.png", obs["basecam_image"])
             imageio.imwrite(stem + ".png", big)
             written += [stem + "_64x48.png", stem + ".png"]
-            row.append(big)
+            scale = (size[1] // obs["basecam_image"].shape[0], size[0] // obs["basecam_image"].shape[1])
+            policy_view = np.repeat(np.repeat(obs["basecam_image"], scale[0], axis=0), scale[1], axis=1)
+            row.append(np.concatenate([big, policy_view], axis=1))
         montage = os.path.join(out_dir, f"{task}_views.png")
         imageio.imwrite(montage, np.concatenate(row, axis=1))
         written.append(montage)

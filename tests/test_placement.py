@@ -12,7 +12,6 @@ from mv_bench.robots.placement import (
     SEED_YAW_NOISE,
     STACK_YAW_BOUNDS,
     BasePose,
-    distance_to_height,
     optical_axis_miss,
     sample_base_pose,
     solve_base_pose,
@@ -60,31 +59,6 @@ def test_solve_by_hand():
     # yaw pi: R_z p = (-0.5, 0, 0), b = (1.5, 0, 0.5).
     pose = solve_base_pose(T_PITCHED, CENTRE, d, math.pi)
     np.testing.assert_allclose(pose.as_array()[:3], [1.5, 0.0, 0.5], atol=1e-12)
-
-
-def test_distance_to_height_by_hand():
-    # Camera at z = 1, axis drops S per metre: reaching z = 0.5 takes 0.5 / S = sqrt(2)/2 m.
-    d = distance_to_height(T_PITCHED, 0.5)
-    assert d == pytest.approx(math.sqrt(2.0) / 2.0, abs=1e-12)
-    # There p = (0, 0, 0.5), directly above the base origin, so b = (1, 0, 0) for every yaw.
-    for yaw in (0.0, 0.7, -2.0):
-        pose = solve_base_pose(T_PITCHED, CENTRE, d, yaw)
-        np.testing.assert_allclose(pose.as_array()[:3], [1.0, 0.0, 0.0], atol=1e-12)
-    # Base standing 0.1 m up: the axis must drop 0.6 m, d = 0.6 / S, and b_z = 0.1.
-    d_raised = distance_to_height(T_PITCHED, 0.5, base_z=0.1)
-    assert d_raised == pytest.approx(0.6 * math.sqrt(2.0), abs=1e-12)
-    assert solve_base_pose(T_PITCHED, CENTRE, d_raised, 0.3).z == pytest.approx(0.1, abs=1e-12)
-    d_generic = distance_to_height(T_GENERIC, 0.8, base_z=-0.05)
-    assert solve_base_pose(T_GENERIC, (0.4, 0.2, 0.8), d_generic, 1.1).z == pytest.approx(-0.05, abs=1e-12)
-
-
-def test_distance_to_height_errors():
-    with pytest.raises(ValueError, match="horizontal"):
-        distance_to_height(look_at((0, 0, 1), (1, 0, 1)), 0.5)
-    with pytest.raises(ValueError, match="points away"):
-        distance_to_height(T_PITCHED, 1.5)  # above a camera that looks down
-    with pytest.raises(ValueError, match="points away"):
-        distance_to_height(look_at((0, 0, 1), (1, 0, 2)), 0.5)  # below a camera that looks up
 
 
 @pytest.mark.parametrize("T_BC", [T_PITCHED, T_GENERIC], ids=["pitched", "generic"])

@@ -145,12 +145,20 @@ def test_restored_state_gives_identical_image():
 def test_camera_intrinsics_and_pose_are_exposed():
     K = mv_panda.camera_intrinsics()
     assert K[0, 2] == 32 and K[1, 2] == 24
-    assert K[1, 1] == pytest.approx(24 / np.tan(np.radians(mv_panda.CAMERA_FOVY_DEG / 2)))
+    assert mv_panda.CAMERA_FOVY_DEG == 70.0  # the paper's
+    assert K[1, 1] == pytest.approx(24 / np.tan(np.radians(35.0)))  # 34.28 px
     T_BC = mv_panda.camera_pose_in_base()
-    np.testing.assert_allclose(T_BC[:3, 3], mv_panda.CAMERA_MOUNT_POS_B)
-    # the optical axis points at the camera target
-    axis = mv_panda.CAMERA_TARGET_B - mv_panda.CAMERA_MOUNT_POS_B
-    np.testing.assert_allclose(T_BC[:3, 2], axis / np.linalg.norm(axis), atol=1e-12)
+    d = mv_panda.CAMERA_DISTANCE
+    assert 0.25 <= d <= 0.45
+    # the optical axis meets the aim point d in front of the camera ...
+    np.testing.assert_allclose(T_BC[:3, 3] + d * T_BC[:3, 2], mv_panda.CAMERA_AIM_B, atol=1e-12)
+    # ... tilted 48 deg from straight down, heading 88 deg from +x towards -y (worked by hand:
+    # the camera stands d cos 48 = 0.2342 m above the aim point and d sin 48 = 0.2601 m from
+    # it horizontally, to the left of the workspace: x = 0.55 - 0.2601 cos 88 = 0.5409,
+    # y = 0.2601 sin 88 = 0.2599)
+    np.testing.assert_allclose(T_BC[:3, 3], [0.5409, 0.2599, 1.0542], atol=1e-4)
+    # no roll: the image's rows are level
+    assert abs(T_BC[2, 0]) < 1e-12
 
 
 def test_renders_in_a_process_shown_no_gpu():

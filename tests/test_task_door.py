@@ -10,7 +10,7 @@ from robosuite.utils.transform_utils import quat2mat
 
 from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
 from mv_bench.robots.placement import BasePose
-from mv_bench.tasks import cabinet
+from mv_bench.tasks import clearance
 from mv_bench.experts.door import DoorExpert
 from mv_bench.tasks.door import DOOR, START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, MVDoor
 
@@ -45,7 +45,7 @@ def test_separation_of_simple_boxes():
         return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
 
     unit = np.ones(3)
-    a = cabinet.upright_boxes([(np.zeros(3), np.eye(3), unit)])
+    a = clearance.upright_boxes([(np.zeros(3), np.eye(3), unit)])
     cases = [
         ((3.0, 0.0, 0.0), np.eye(3), 1.0),  # faces 1 m apart along x
         ((0.0, 0.0, 2.5), np.eye(3), 0.5),  # stacked, 0.5 m apart along z
@@ -54,10 +54,10 @@ def test_separation_of_simple_boxes():
         ((2.0, 2.0, 0.0), rz(np.pi / 4), 2 * np.sqrt(2) - 1 - np.sqrt(2)),  # diagonal: along the diamond's axis
     ]
     for centre, R, want in cases:
-        b = cabinet.upright_boxes([(np.array(centre), R, unit)])
-        assert cabinet.separation(a, b)[0, 0] == pytest.approx(want, abs=1e-9), centre
+        b = clearance.upright_boxes([(np.array(centre), R, unit)])
+        assert clearance.separation(a, b)[0, 0] == pytest.approx(want, abs=1e-9), centre
     with pytest.raises(ValueError):
-        cabinet.upright_boxes([(np.zeros(3), np.array([[1, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]]), unit)])
+        clearance.upright_boxes([(np.zeros(3), np.array([[1, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]]), unit)])
 
 
 def test_cabinet_and_door_clear_of_base_footprint_at_extreme_yaws(env):
@@ -66,15 +66,15 @@ def test_cabinet_and_door_clear_of_base_footprint_at_extreme_yaws(env):
     door angle in the hinge's range."""
     yaws = np.linspace(EXTREME_YAWS[0], EXTREME_YAWS[1], 25)
     angles = np.linspace(0.0, DOOR.angle_max, 11)
-    gap = cabinet.min_clearance_to_base(env, ("cabinet", "door"), env.set_door_angle, angles, yaws)
+    gap = clearance.min_clearance_to_base(env, ("cabinet", "door"), env.set_door_angle, angles, yaws)
     env.set_door_angle(0.0)
     assert gap > 0.05, gap
     # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
     bp = env.base_pose_for_yaw(0.0)
-    local = cabinet.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = cabinet.upright_boxes(cabinet.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
-    fixture = cabinet.upright_boxes(cabinet.sim_box_geoms(env.sim, ("cabinet", "door")))
-    assert cabinet.separation(fixture, feet).min() < 0
+    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
+    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
+    fixture = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("cabinet", "door")))
+    assert clearance.separation(fixture, feet).min() < 0
 
 
 def test_door_range_beyond_90_deg_and_open_door_clear_of_robot():

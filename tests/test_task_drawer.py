@@ -10,7 +10,7 @@ from robosuite.utils.transform_utils import quat2mat
 
 from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
 from mv_bench.robots.placement import BasePose
-from mv_bench.tasks import cabinet
+from mv_bench.tasks import clearance
 from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
 from mv_bench.experts.drawer import DrawerExpert
 from mv_bench.tasks.drawer import DRAWER, MVDrawer
@@ -46,15 +46,15 @@ def test_cabinet_and_drawer_clear_of_base_footprint_at_extreme_yaws(env):
     every opening of the drawer."""
     yaws = np.linspace(EXTREME_YAWS[0], EXTREME_YAWS[1], 25)
     openings = np.linspace(0.0, DRAWER.travel, 6)
-    gap = cabinet.min_clearance_to_base(env, ("cabinet", "drawer"), env.set_drawer_opening, openings, yaws)
+    gap = clearance.min_clearance_to_base(env, ("cabinet", "drawer"), env.set_drawer_opening, openings, yaws)
     env.set_drawer_opening(0.0)
     assert gap > 0.05, gap
     # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
     bp = env.base_pose_for_yaw(0.0)
-    local = cabinet.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = cabinet.upright_boxes(cabinet.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
-    fixture = cabinet.upright_boxes(cabinet.sim_box_geoms(env.sim, ("cabinet", "drawer")))
-    assert cabinet.separation(fixture, feet).min() < 0
+    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
+    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
+    fixture = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("cabinet", "drawer")))
+    assert clearance.separation(fixture, feet).min() < 0
 
 
 def test_drawer_travel_and_no_contact_with_carcass_or_robot():

@@ -44,25 +44,49 @@ MESHES = os.path.join(ASSETS, "meshes")
 CAMERA_NAME = "basecam"  # robosuite prefixes it: "mobilebase0_basecam"
 CAMERA_WIDTH = 64
 CAMERA_HEIGHT = 48
-# Vertical field of view, degrees. The paper's RealSense D435 colour stream is ~42 deg
-# vertical at the native aspect; the design card asks for 70 deg unless there is a reason.
-# Reason: at 64x48 a 70 deg view of a workspace ~0.9 m away gives a 4 cm block about two
-# pixels; 60 deg still frames the arm's whole reach around the workspace centre (about
-# 1.0 x 0.8 m at that distance) and makes objects ~25% larger.
-CAMERA_FOVY_DEG = 60.0
-# Camera centre and the point it looks at, in B (metres). Mounted on a mast and bracket
-# beside and to the left of the arm, as on the paper's platform ("already at an angle to the left"),
-# high enough that the arm's elbow does not hide the workspace.
-CAMERA_MOUNT_POS_B = np.array([0.05, 0.45, 1.55])
-CAMERA_TARGET_B = np.array([0.55, 0.0, 0.85])
-# Depth normalisation range (metres along the optical axis): basecam_depth = (z - near) / (far - near).
-DEPTH_NEAR = 0.1
-DEPTH_FAR = 2.0
+#: vertical field of view, degrees: the paper's simulated camera's (70 deg at 64x48)
+CAMERA_FOVY_DEG = 70.0
+#: distance from the camera centre to the workspace centre along the optical axis, metres.
+#: The paper's simulated platform uses 0.3 m (its authors' ``cam_workspace_distance``). At
+#: 0.35 m and 70 deg a 5 cm block is about 35 pixels of 64x48 and the gripper about 100 at
+#: the start of an episode (``benchmarks/framing.py``, docs/tasks.md), and the camera stays
+#: above the hand's working heights.
+CAMERA_DISTANCE = 0.35
+#: the optical axis' angle from straight down, degrees, and the heading of its horizontal
+#: part, degrees from B's +x towards -y: the camera stands to the left of the workspace and
+#: looks down and to the right across it, "already at an angle to the left of the scene"
+#: as the paper's does, so that the arm, which reaches in from behind, hides little of it
+CAMERA_TILT_DEG = 48.0
+CAMERA_HEADING_DEG = 88.0
+#: the point CAMERA_DISTANCE along the optical axis, in B (metres). Every task puts its
+#: workspace centre at this height, so the arc sampler keeps the base on the floor; at the
+#: nominal base pose the workspace centre is this point.
+CAMERA_AIM_B = np.array([0.55, 0.0, 0.82])
+# Depth normalisation range (metres along the optical axis): basecam_depth = (z - near) /
+# (far - near), clipped: the hand comes within about 0.1 m of the camera, and everything of
+# the task lies within 0.8 m of it.
+DEPTH_NEAR = 0.05
+DEPTH_FAR = 1.0
+
+
+def camera_optical_axis_B() -> np.ndarray:
+    """Unit optical axis of the base camera in B (see ``CAMERA_TILT_DEG``)."""
+    tilt, heading = np.radians(CAMERA_TILT_DEG), np.radians(CAMERA_HEADING_DEG)
+    return np.array([np.sin(tilt) * np.cos(heading), -np.sin(tilt) * np.sin(heading), -np.cos(tilt)])
+
+
+def camera_position_B() -> np.ndarray:
+    """The camera centre in B (metres): ``CAMERA_DISTANCE`` back along the optical axis
+    from ``CAMERA_AIM_B``, so its height and its offset from the workspace follow from the
+    distance and the axis."""
+    return CAMERA_AIM_B - CAMERA_DISTANCE * camera_optical_axis_B()
+
 
 # Height of the arm's mounting flange (link0) above the floor, in B.
 ARM_MOUNT_HEIGHT = 0.85
 _CHASSIS_TOP = 0.30  # see assets/mv_mobile_base.xml
-_MAST_Y = 0.24
+#: x in B of the camera mast, which rises from the chassis at the camera's y
+_MAST_X = 0.05
 
 # Low-poly visuals: body name (unprefixed) -> (mesh file in assets/meshes, rgba).
 _ARM_WHITE = "0.92 0.92 0.92 1"
@@ -99,12 +123,13 @@ def look_at_xyaxes(position: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0))
 
 def camera_pose_in_base() -> np.ndarray:
     """T_BC: the camera's optical frame in the base frame B, a 4x4 homogeneous transform."""
-    xyaxes = look_at_xyaxes(CAMERA_MOUNT_POS_B, CAMERA_TARGET_B)
+    position = camera_position_B()
+    xyaxes = look_at_xyaxes(position, CAMERA_AIM_B)
     x, y = xyaxes[:3], xyaxes[3:]
     R_mujoco = np.stack([x, y, np.cross(x, y)], axis=1)
     T = np.eye(4)
     T[:3, :3] = R_mujoco @ cam.MUJOCO_TO_OPTICAL
-    T[:3, 3] = CAMERA_MOUNT_POS_B
+    T[:3, 3] = position
     return T
 
 
@@ -116,24 +141,27 @@ def camera_intrinsics() -> np.ndarray:
 # --- Models (XML) ----------------------------------------------------------------------
 @register_base
 class MVMobileBase(MobileBaseModel):
-    """The mobile base: chassis, arm column and camera mast, on four unactuated joints
-    (x, y, z slides and a yaw hinge) that hold the pose set at reset."""
+    """The mobile base: chassis, arm column and the camera's mast and boom, on three
+    unactuated joints (x and y slides and a yaw hinge) that hold the pose set at reset."""
 
     def __init__(self, idn=0):
         super().__init__(os.path.join(ASSETS, "mv_mobile_base.xml"), idn=idn)
+        position = camera_position_B()
         mount = find_elements(self.worldbody, "body", {"name": self.correct_naming("camera_mount")}, return_first=True)
-        mount.set("pos", array_to_string(CAMERA_MOUNT_POS_B))
+        mount.set("pos", array_to_string(position))
         camera = find_elements(self.worldbody, "camera", {"name": self.correct_naming(CAMERA_NAME)}, return_first=True)
-        camera.set("xyaxes", array_to_string(look_at_xyaxes(CAMERA_MOUNT_POS_B, CAMERA_TARGET_B)))
+        camera.set("xyaxes", array_to_string(look_at_xyaxes(position, CAMERA_AIM_B)))
         camera.set("fovy", str(CAMERA_FOVY_DEG))
-        # The mast rises from the chassis' left edge; a bracket reaches out to the camera.
-        x, y, z = CAMERA_MOUNT_POS_B
+        # The mast rises from the chassis at the camera's y; a boom along x, just above the
+        # camera, reaches out to it (behind the camera's field of view).
+        x, y, z = position
+        top = z + 0.03
         mast = find_elements(self.worldbody, "geom", {"name": self.correct_naming("mast_vis")}, return_first=True)
-        mast.set("pos", array_to_string(np.array([x, _MAST_Y, (_CHASSIS_TOP + z) / 2])))
-        mast.set("size", array_to_string(np.array([0.02, 0.02, (z - _CHASSIS_TOP) / 2])))
-        bracket = find_elements(self.worldbody, "geom", {"name": self.correct_naming("bracket_vis")}, return_first=True)
-        bracket.set("pos", array_to_string(np.array([x, (_MAST_Y + y) / 2, z + 0.03])))
-        bracket.set("size", array_to_string(np.array([0.015, abs(y - _MAST_Y) / 2 + 0.02, 0.01])))
+        mast.set("pos", array_to_string(np.array([_MAST_X, y, (_CHASSIS_TOP + top) / 2])))
+        mast.set("size", array_to_string(np.array([0.02, 0.02, (top - _CHASSIS_TOP) / 2])))
+        boom = find_elements(self.worldbody, "geom", {"name": self.correct_naming("boom_vis")}, return_first=True)
+        boom.set("pos", array_to_string(np.array([(_MAST_X + x) / 2, y, top])))
+        boom.set("size", array_to_string(np.array([abs(x - _MAST_X) / 2 + 0.02, 0.015, 0.01])))
         support = find_elements(self.worldbody, "body", {"name": self.correct_naming("support")}, return_first=True)
         support.set("pos", array_to_string(np.array([0.0, 0.0, ARM_MOUNT_HEIGHT])))
 

@@ -98,8 +98,8 @@ def solve_base_pose(T_BC, centre, distance, yaw):
 
     With ``p = T_BC[:3, 3] + distance * T_BC[:3, 2]`` (the point ``distance``
     metres along the optical axis, in B), solves ``R_z(yaw) @ p + b = centre``
-    for the base position ``b`` (all three components, so ``b_z = centre_z - p_z``;
-    use :func:`distance_to_height` to choose a distance that gives a wanted b_z).
+    for the base position ``b`` (all three components, so ``b_z = centre_z - p_z``: a
+    camera whose axis is at ``centre_z`` after ``distance`` keeps the base on the floor).
 
     Args:
         T_BC: (4, 4) pose of the camera optical frame in B.
@@ -189,38 +189,6 @@ def sample_base_pose(
     d_pos = rng.uniform(-pos_noise, pos_noise)
     d_yaw = rng.uniform(-yaw_noise, yaw_noise)
     return BasePose(pose.x + d_pos[0], pose.y + d_pos[1], pose.z + d_pos[2], pose.yaw + d_yaw)
-
-
-def distance_to_height(T_BC, centre_z, base_z=0.0):
-    """Distance along the optical axis at which the axis reaches height ``centre_z``.
-
-    The base only yaws about world z, so heights do not depend on yaw: the camera
-    centre sits at ``base_z + T_BC[2, 3]`` and the axis climbs ``T_BC[2, 2]`` per
-    metre. Passing the result to :func:`solve_base_pose` with a centre at height
-    ``centre_z`` gives ``b_z == base_z``.
-
-    Args:
-        T_BC: (4, 4) pose of the camera optical frame in B.
-        centre_z: target height in W, metres.
-        base_z: height of B's origin in W, metres.
-
-    Returns:
-        The distance d > 0, metres.
-
-    Raises:
-        ValueError: the axis is (nearly) horizontal, or it points away from
-            ``centre_z`` (the height is behind the camera or at its centre).
-    """
-    T_BC = check_rigid_transform(T_BC, "T_BC")
-    axis_z = T_BC[2, 2]
-    if abs(axis_z) < 1e-9:
-        raise ValueError("the optical axis is horizontal; it never changes height")
-    d = (float(centre_z) - float(base_z) - T_BC[2, 3]) / axis_z
-    if not d > 0.0:
-        raise ValueError(
-            f"the optical axis points away from height {centre_z!r} (it would be reached at d = {d!r} m)"
-        )
-    return d
 
 
 def optical_axis_miss(T_WB, T_BC, centre, distance):

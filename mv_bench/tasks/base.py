@@ -45,7 +45,7 @@ from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
-from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, distance_to_height, sample_base_pose
+from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, sample_base_pose
 
 VIEWS = ("fixed", "multiview")
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
@@ -82,8 +82,10 @@ class MVEnv(ManipulationEnv):
         ``camera_names`` for extra views, ``has_renderer``, ...).
     """
 
-    #: world-frame point the camera's optical axis passes through (metres); set by tasks
-    workspace_centre = np.array([0.55, 0.0, 0.85])
+    #: world-frame point the camera's optical axis passes through, ``camera_distance`` in
+    #: front of the camera (metres); set by tasks, at the height of the camera's aim point
+    #: (``mv_panda.CAMERA_AIM_B``), so that the base stands on the floor
+    workspace_centre = np.array([0.55, 0.0, mv_panda.CAMERA_AIM_B[2]])
     #: nominal base yaw in the world (radians)
     nominal_base_yaw = 0.0
     #: multiview yaw offset bounds (radians)
@@ -143,8 +145,11 @@ class MVEnv(ManipulationEnv):
         self.T_BC = mv_panda.camera_pose_in_base()
         self.camera_K = mv_panda.camera_intrinsics()
         self.depth_near, self.depth_far = mv_panda.DEPTH_NEAR, mv_panda.DEPTH_FAR
-        # distance along the optical axis at which it reaches the centre with the base on the floor
-        self.camera_distance = distance_to_height(self.T_BC, self.workspace_centre[2], base_z=0.0)
+        self.camera_distance = mv_panda.CAMERA_DISTANCE
+        if abs(self.workspace_centre[2] - mv_panda.CAMERA_AIM_B[2]) > 1e-9:
+            raise ValueError(f"{type(self).__name__}.workspace_centre must be at the base camera's aim height "
+                             f"{mv_panda.CAMERA_AIM_B[2]} m (so that the base stands on the floor), "
+                             f"got z = {self.workspace_centre[2]}")
         if controller_configs is None:
             controller_configs = load_composite_controller_config(controller=self.controller_config_path)
         if camera_names is None:

@@ -16,7 +16,7 @@ from mv_bench.tasks.base import MVEnv
 #: the arm's start: centre and half sizes of the box the grip site is drawn from (base
 #: frame B, metres: the paper's 12 x 5 x 5 cm), and its orientation in B (hand pointing
 #: down, fingers closing along B's y)
-START_BOX_CENTRE_B = np.array([0.46, -0.05, 1.00])
+START_BOX_CENTRE_B = np.array([0.46, -0.05, 0.93])
 START_BOX_HALF_B = np.array([0.06, 0.025, 0.025])
 START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 

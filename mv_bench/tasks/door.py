@@ -2,7 +2,7 @@
 paper's *DoorSim*: "grasp door handle, open > 90 deg").
 
 Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` =
-(0.55, 0, 0.80), and the nominal base, yaw 0, stands at about (-0.036, 0.032) facing +x):
+(0.60, 0.05, 0.82), and the nominal base, yaw 0, stands at (0.05, 0.05) facing +x):
   * a cabinet FIXED in the world (``mv_bench.tasks.cabinet``): a carcass 0.34 wide
     (y in [-0.07, 0.27]), 0.36 deep (x in [0.70, 1.06]), from z = 0.42 to 0.81, on a plinth,
     its open front facing the base (-x);
@@ -17,10 +17,12 @@ Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` 
     ``HANDLE_CLOSED`` = (0.602, 0.195, 0.80) when the door is closed. The gripper takes it
     from above, the hand passing over the door's top edge; the 6.5 cm gap behind the bar
     takes one open finger (a grasp, closing across the bar) or the closed fingers (a
-    hook). Along its arc up to 110 deg the handle stays 0.42 to 0.75 m (horizontally)
-    from the arm's axis at every base yaw offset in [-0.8, 0.4] rad. ``WORKSPACE_CENTRE``,
-    which the camera's optical axis passes through, is near the middle of the chord from
-    the closed handle to its 90 deg position (0.422, -0.155, 0.80).
+    hook). Along its arc up to 110 deg the handle stays 0.32 to 0.73 m (horizontally)
+    from the arm's axis at every base yaw offset in [-0.8, 0.4] rad. ``WORKSPACE_CENTRE`` =
+    (0.60, 0.05, 0.82), which the camera's optical axis passes through, lies between the
+    closed handle and its 90 deg position (0.422, -0.155, 0.80), nearer the closed one:
+    the camera (to the left of the workspace) then sees the bar beside the hand, not
+    under it, while the gripper takes it.
   The carcass and the door (at every angle in its range) stay clear of the base's
   footprint at every base yaw offset in [-0.8, 0.4] rad with the view noise (see
   ``tests/test_task_door.py``); the door's lowest edge (z = 0.42) is above the chassis.
@@ -28,7 +30,7 @@ Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
 on the view arc (multiview yaw offset ~ U(-3pi/16, pi/16)):
   * the initial gripper pose: grip site uniform in a 12 x 5 x 5 cm box (x, y, z in the
-    BASE frame) centred at ``START_BOX_CENTRE_B`` = (0.46, -0.05, 1.00), hand pointing down
+    BASE frame) centred at ``START_BOX_CENTRE_B`` = (0.46, -0.05, 0.93), hand pointing down
     with the fingers closing along B's y axis (``START_EEF_R_B``), gripper half open;
   * the door always starts closed (angle 0).
 
@@ -56,6 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks import cabinet
 from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, CabinetEnv
@@ -64,7 +67,7 @@ from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B, STA
 CARCASS = cabinet.Carcass(front_x=0.70, centre_y=0.10, bottom_z=0.42, top_z=0.81, width=0.34, depth=0.36)
 DOOR = cabinet.DoorSpec(carcass=CARCASS, angle_max=np.deg2rad(125.0), damping=1.0, frictionloss=0.3)
 HANDLE_CLOSED = DOOR.handle_pos(0.0)
-WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.80])
+WORKSPACE_CENTRE = np.array([0.60, 0.05, mv_panda.CAMERA_AIM_B[2]])
 
 class MVDoor(CabinetEnv):
     """Open a cabinet door past 90 degrees by its handle, seen from the base camera. See

@@ -2,7 +2,7 @@
 full extension (the paper's *DrawerReal*: "hook drawer handle, open within 2 cm of max").
 
 Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` =
-(0.55, 0, 0.80), and the nominal base, yaw 0, stands at about (-0.036, 0.032) facing +x):
+(0.55, 0, 0.82), and the nominal base, yaw 0, stands at the origin facing +x):
   * a cabinet FIXED in the world (``mv_bench.tasks.cabinet``): a carcass 0.44 wide
     (y in [-0.22, 0.22]), 0.40 deep (x in [0.738, 1.138]), from z = 0.60 to 0.81, on a
     plinth, its open front facing the base (-x);
@@ -26,7 +26,7 @@ Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
 on the view arc (multiview yaw offset ~ U(-3pi/16, pi/16)):
   * the initial gripper pose: grip site uniform in a 12 x 5 x 5 cm box (x, y, z in the
-    BASE frame) centred at ``START_BOX_CENTRE_B`` = (0.46, -0.05, 1.00), hand pointing down
+    BASE frame) centred at ``START_BOX_CENTRE_B`` = (0.46, -0.05, 0.93), hand pointing down
     with the fingers closing along B's y axis (the same standard start as MVDoor);
   * the drawer always starts closed (opening 0).
 
@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks import cabinet
 from mv_bench.tasks.cabinet_env import CabinetEnv
@@ -62,7 +63,7 @@ from mv_bench.tasks.cabinet_env import CabinetEnv
 CARCASS = cabinet.Carcass(front_x=0.738, centre_y=0.0, bottom_z=0.60, top_z=0.81, width=0.44, depth=0.40)
 DRAWER = cabinet.DrawerSpec(carcass=CARCASS, travel=0.25, box_depth=0.32, damping=10.0, frictionloss=2.0)
 HANDLE_CLOSED = DRAWER.handle_pos(0.0)
-WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.80])
+WORKSPACE_CENTRE = np.array([0.55, 0.0, mv_panda.CAMERA_AIM_B[2]])
 
 
 class MVDrawer(CabinetEnv):

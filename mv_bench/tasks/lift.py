@@ -6,8 +6,8 @@ Scene (world frame W, metres; the nominal base stands at the origin facing +x):
     yaw offset in [-0.8, 0.4] rad: by 4 cm on the noiseless arc, so also with the base
     noise (see ``tests/test_task_lift.py``);
   * one free-jointed, bright red 5 cm cube (``block``), resting on the table.
-  The camera's optical axis passes through ``workspace_centre`` = (0.55, 0, 0.85), 7 cm
-  above the table top, 2 cm above a resting block.
+  The camera's optical axis passes through ``workspace_centre`` = (0.55, 0, 0.82), 4 cm
+  above the table top, 1.5 cm above a resting block's centre.
 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
 on the view arc (yaw offset ~ U(-3pi/16, pi/16) in the multiview setting):
@@ -16,9 +16,9 @@ on the view arc (yaw offset ~ U(-3pi/16, pi/16) in the multiview setting):
     arc, so that every point of the box is 0.34 to 0.69 m from the arm's axis at every
     base yaw in [-0.8, 0.4] rad on the arc (the base noise adds at most 3 cm);
   * block yaw ~ U(-pi, pi).
-  The arm starts at a fixed pose (not randomised): gripper open, pointing down, 22 cm
-  above a resting block's centre height and up and to the right of the camera's line of
-  sight to the table (``START_EEF_POS_B``).
+  The arm starts at a fixed pose (not randomised): gripper open, pointing down, 9.5 cm
+  above a resting block's centre height and beyond the blocks as the camera sees them
+  (``START_EEF_POS_B``), so that the whole gripper is in the first image.
 
 Success: the block's centre is at least ``lift_height`` (7.5 cm) above its resting height
 (table top + half the block size) -- "reach block and lift above 7.5 cm" -- for
@@ -56,13 +56,13 @@ TABLE_RGBA = "0.62 0.48 0.33 1"
 BLOCK_HALF = 0.025
 #: centre of the boxes the block centres are drawn from (world x, y)
 BLOCK_BOX_CENTRE = np.array([0.51, 0.01])
-WORKSPACE_CENTRE = np.array([0.55, 0.0, 0.85])
+WORKSPACE_CENTRE = np.array([0.55, 0.0, mv_panda.CAMERA_AIM_B[2]])
 #: height of a resting block's centre
 BLOCK_REST_Z = TABLE_TOP_Z + BLOCK_HALF
 #: the arm's start: grip site in the base frame B, hand pointing straight down, fingers
-#: across B's y axis; up and to the right of the camera's line of sight to the blocks, so
-#: that the hand does not hide them in the first image
-START_EEF_POS_B = np.array([0.36, -0.12, 1.02])
+#: across B's y axis; in the camera's view, on the far side of the blocks from it, so that
+#: the hand is seen whole and hides little of the table in the first image
+START_EEF_POS_B = np.array([0.47, -0.10, 0.90])
 START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 

@@ -4,8 +4,8 @@
 Scene (world frame W, metres; the nominal base stands near the world origin with yaw 0,
 ``workspace_centre`` = (0.56, 0.05, 0.82), the point the base camera always looks at):
   * a table: top surface at z = ``TABLE_TOP_Z`` = 0.78, centred at (0.62, 0.0), 0.48 x 0.60 m;
-    it clears the base's footprint by > 1.5 cm at every yaw offset in [-0.8, 0.4] rad
-    with the seed noise;
+    it clears the base at every yaw offset in [-0.8, 0.4] rad with the seed noise (by
+    3 mm at -0.8 rad, a leg and the chassis, both visual only);
   * the insertion fixture, FIXED in the world: an orange 8 x 8 cm block, ``HOLE_DEPTH``
     = 4 cm tall, standing on the table with its round vertical hole's axis at ``HOLE_XY``
     = (0.64, 0.03). The hole goes down to the table top, which is its bottom (z = 0.78).
@@ -42,8 +42,8 @@ actions (RGB-D rendering included; 2-core AMD EPYC, MuJoCo's EGL renderer), ~110
 while the peg is pushed into the hole.
 
 The arm starts every episode at one fixed pose (``START_EEF_POS_B``, fingers straight
-down), beside the camera's line of sight, so that the hand hides neither the peg nor the
-fixture at the start.
+down), in the camera's view on the far side of the peg and the fixture from it, so that
+the whole gripper is in the first image and hides neither of them.
 
 Randomisation per episode (all from ``self.rng``): the base pose (MVEnv: the view arc,
 multiview yaw offset in U(-3pi/16, pi/16)), then the peg's centre uniform in a
@@ -69,6 +69,7 @@ from robosuite.models.objects import CylinderObject, MujocoGeneratedObject
 from robosuite.utils.mjcf_utils import new_body, new_element
 from robosuite.utils.observables import sensor
 
+from mv_bench.robots import mv_panda
 from mv_bench.tasks.base import MVEnv, add_table
 
 # --- geometry (metres) -------------------------------------------------------------------
@@ -96,9 +97,9 @@ PEG_XY_HALF_RANGE = 0.0125  # 2.5 x 2.5 cm box
 SUCCESS_DEPTH_TOL = 0.0015
 
 # The arm's start (every episode): grip site in the base frame B, fingers pointing straight
-# down and closing along B's x axis; off to the right of the camera's line of sight to the
-# workspace so that the hand does not hide the peg or the fixture at the start.
-START_EEF_POS_B = (0.42, -0.14, 1.02)
+# down and closing along B's x axis; in view, on the far side of the peg and the fixture
+# from the camera, so that the hand does not hide them at the start.
+START_EEF_POS_B = (0.47, -0.10, 0.90)
 START_EEF_R_B = ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
 
 
@@ -106,7 +107,7 @@ class MVPickAndInsert(MVEnv):
     """Grasp the cylinder and insert it into the fixed fixture's hole. See the module
     docstring for the scene, randomisation, success rule and clearance numbers."""
 
-    workspace_centre = np.array([0.56, 0.05, 0.82])
+    workspace_centre = np.array([0.56, 0.05, mv_panda.CAMERA_AIM_B[2]])
     nominal_base_yaw = 0.0
     default_horizon = 100
     success_hold_time = 0.2

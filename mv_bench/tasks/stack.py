@@ -4,7 +4,7 @@ Scene (world frame W, metres; the nominal base stands at the origin facing +x): 
 table (top at z = 0.78, x in [0.34, 0.82], y in [-0.21, 0.20], clear of the base's
 footprint at every base yaw offset in [-0.8, 0.4] rad) with two free-jointed 5 cm cubes
 in flat colours, ``blue_block`` (the one to move) and ``green_block`` (the base of the
-stack). The camera's optical axis passes through ``workspace_centre`` = (0.55, 0, 0.85).
+stack). The camera's optical axis passes through ``workspace_centre`` = (0.55, 0, 0.82).
 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
 on the view arc (yaw offset ~ U(-pi/8, pi/8) in the multiview setting):
@@ -13,8 +13,8 @@ on the view arc (yaw offset ~ U(-pi/8, pi/8) in the multiview setting):
     ``min_block_separation`` (8 cm, more than a block's diagonal, so they never overlap
     whatever their yaws) apart; at most ``max_placement_tries`` tries, then RuntimeError;
   * each block's yaw ~ U(-pi, pi).
-  The arm starts at MVLift's fixed pose (gripper open, pointing down, above and to the
-  right of the camera's line of sight to the blocks).
+  The arm starts at MVLift's fixed pose (gripper open, pointing down, in view on the far
+  side of the blocks from the camera).
 
 Success: the blue block rests on the green block -- blue's bottom face within
 ``stack_height_tol`` (4 mm) of green's top face (centre heights differ by one block size),

@@ -18,18 +18,18 @@
       <joint name="joint_mobile_x" type="slide" axis="1 0 0" pos="0 0 0" limited="false" damping="1e7" armature="100" frictionloss="1e4"/>
       <joint name="joint_mobile_y" type="slide" axis="0 1 0" pos="0 0 0" limited="false" damping="1e7" armature="100" frictionloss="1e4"/>
       <joint name="joint_mobile_yaw" type="hinge" axis="0 0 1" pos="0 0 0" limited="false" damping="1e7" armature="100" frictionloss="1e4"/>
-      <!-- chassis, arm column, camera mast: boxes, cheap to render. They are visual
+      <!-- chassis, arm column, camera mast and boom: boxes, cheap to render. They are visual
            only: a contact between the base and a fixture would push the base however
            stiff its joints (the contact solver scales its force with the effective
            mass), so tasks keep their fixtures clear of the base's footprint instead. -->
       <geom name="chassis_vis" type="box" pos="-0.10 0 0.17" size="0.32 0.26 0.13" material="chassis" contype="0" conaffinity="0" group="1"/>
       <geom name="column_vis" type="box" pos="-0.02 0 0.57" size="0.09 0.09 0.27" material="column" contype="0" conaffinity="0" group="1"/>
-      <!-- mast and bracket: placed from the camera position in Python -->
+      <!-- mast and boom: placed from the camera position in Python -->
       <geom name="mast_vis" type="box" size="0.02 0.02 0.5" material="mast" contype="0" conaffinity="0" group="1"/>
-      <geom name="bracket_vis" type="box" size="0.015 0.1 0.01" material="mast" contype="0" conaffinity="0" group="1"/>
+      <geom name="boom_vis" type="box" size="0.1 0.015 0.01" material="mast" contype="0" conaffinity="0" group="1"/>
       <body name="camera_mount" pos="0 0 1.5">
         <geom name="camera_housing_vis" type="box" size="0.03 0.06 0.02" material="camera_housing" contype="0" conaffinity="0" group="1"/>
-        <camera name="basecam" mode="fixed" pos="0 0 0" fovy="60"/>
+        <camera name="basecam" mode="fixed" pos="0 0 0" fovy="70"/>
       </body>
       <body name="support" pos="0 0 0.85">
         <site name="center" type="sphere" pos="0 0 0" size="0.01" group="2" rgba="0 0 0 0"/>
