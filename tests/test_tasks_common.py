@@ -52,6 +52,22 @@ def test_observation_and_action_specs_identical_across_views(task):
 
 
 @pytest.mark.parametrize("task", sorted(TASKS))
+def test_reward_scale_none_gives_the_unnormalised_reward(task):
+    """robosuite's convention: ``reward_scale=None`` is the task's own reward, a number
+    scales it so that success pays that number."""
+    rewards = {}
+    for scale in (None, 1.0, 3.0):
+        env = make_env(task, view="fixed", seed=0, reward_scale=scale, has_offscreen_renderer=False)
+        env.reset(seed=4)
+        rewards[scale] = [env.step(np.full(env.action_dim, 0.3))[1] for _ in range(3)]
+        env.close()
+    success_reward = type(env).success_reward
+    assert success_reward > 1.0 and rewards[None][0] > 0.0
+    np.testing.assert_allclose(np.array(rewards[1.0]) * success_reward, rewards[None], rtol=1e-12)
+    np.testing.assert_allclose(rewards[3.0], np.array(rewards[1.0]) * 3.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
 def test_collected_demo_replays_through_robomimic(task, tmp_path):
     """One multiview expert demo per task: our replay stays within 1e-5 of the recorded
     states, and robomimic's playback_dataset --use-actions reports nothing larger."""

@@ -96,6 +96,8 @@ class MVEnv(ManipulationEnv):
     default_horizon = 100
     #: how long success must hold before the episode ends (seconds)
     success_hold_time = 0.0
+    #: the task's unnormalised reward on success (``scaled_reward`` maps it to ``reward_scale``)
+    success_reward = 1.0
     #: image observations already in row-0-at-the-top order (robosuite's own camera
     #: observations are bottom row first); robomimic's wrapper must not flip these
     upright_image_keys = ("basecam_image", "basecam_depth")
@@ -298,6 +300,12 @@ class MVEnv(ManipulationEnv):
 
     def _check_success(self) -> bool:
         raise NotImplementedError
+
+    def scaled_reward(self, raw: float) -> float:
+        """A task's unnormalised reward ``raw`` (at most ``success_reward``, paid on
+        success) scaled so that success pays ``reward_scale``; with ``reward_scale=None``,
+        ``raw`` itself, as robosuite's own tasks do."""
+        return float(raw) if self.reward_scale is None else float(raw) * self.reward_scale / self.success_reward
 
     def _update_observables(self, force=False):
         # robosuite polls every observable at every physics substep; ours are sampled once

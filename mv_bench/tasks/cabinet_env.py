@@ -26,6 +26,7 @@ class CabinetEnv(MVEnv):
 
     default_horizon = 120
     success_hold_time = 0.5
+    success_reward = 2.5
     carcass: cabinet.Carcass
     front_name: str
     front_joint: str
@@ -102,7 +103,7 @@ class CabinetEnv(MVEnv):
             reward += float(np.clip(self.progress(), 0.0, 1.0))
         else:
             reward = 0.0
-        return reward * self.reward_scale / 2.5
+        return self.scaled_reward(reward)
 
     def _object_sensors(self):
         sensors = self._body_pose_sensors("handle", "handle_body_id")

@@ -102,6 +102,7 @@ class MVLift(MVEnv):
     controller_config_path = mv_panda.POSITION_CONTROLLER
     default_horizon = 60
     success_hold_time = 0.5
+    success_reward = 2.25
 
     #: side of the square the block centre is drawn from (metres)
     block_box_size = 0.25
@@ -148,7 +149,7 @@ class MVLift(MVEnv):
                 reward += 0.25 + 0.75 * float(np.clip(self.block_height_gain() / self.lift_height, 0.0, 1.0))
         else:
             reward = 0.0
-        return reward if self.reward_scale is None else reward * self.reward_scale / 2.25
+        return self.scaled_reward(reward)
 
     # --- observations ---------------------------------------------------------------------------
     def _object_sensors(self):

@@ -111,6 +111,7 @@ class MVPickAndInsert(MVEnv):
     nominal_base_yaw = 0.0
     default_horizon = 100
     success_hold_time = 0.2
+    success_reward = 5.0
 
     hole_xy = np.array(HOLE_XY)
     hole_bottom_z = TABLE_TOP_Z
@@ -191,10 +192,8 @@ class MVPickAndInsert(MVEnv):
         Sparse: 1 on success, else 0 (times ``reward_scale``).
         """
         success = self._check_success()
-        if not self.reward_shaping:
-            return float(success) * self.reward_scale
-        if success:
-            return self.reward_scale
+        if success or not self.reward_shaping:
+            return self.scaled_reward(self.success_reward * success)
         bottom = self.peg_bottom()
         eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
         grasp_point = self.sim.data.body_xpos[self.peg_body_id] + np.array([0.0, 0.0, PEG_HALF_LENGTH - 0.02])
@@ -209,7 +208,7 @@ class MVPickAndInsert(MVEnv):
             r += 1.0 - np.tanh(20.0 * e)
         if in_hole:
             r += np.clip((self.hole_top_z - bottom[2]) / HOLE_DEPTH, 0.0, 1.0)
-        return float(r) * self.reward_scale / 5.0
+        return self.scaled_reward(r)
 
     # --- observations ---------------------------------------------------------------------
     def _object_sensors(self) -> list:

@@ -56,6 +56,7 @@ class MVStack(MVEnv):
     controller_config_path = mv_panda.DEFAULT_CONTROLLER
     default_horizon = 100
     success_hold_time = 0.5
+    success_reward = 2.0
 
     #: side of the square both block centres are drawn from (metres)
     block_box_size = 0.15
@@ -132,7 +133,7 @@ class MVStack(MVEnv):
             reward = max(r_reach, r_lift, r_stack)
         else:
             reward = r_stack
-        return reward if self.reward_scale is None else reward * self.reward_scale / 2.0
+        return self.scaled_reward(reward)
 
     # --- observations ---------------------------------------------------------------------------
     def _object_sensors(self):
