@@ -44,13 +44,14 @@ MESHES = os.path.join(ASSETS, "meshes")
 CAMERA_NAME = "basecam"  # robosuite prefixes it: "mobilebase0_basecam"
 CAMERA_WIDTH = 64
 CAMERA_HEIGHT = 48
-#: vertical field of view, degrees: the paper's simulated camera's (70 deg at 64x48)
+#: vertical field of view, degrees: that of the simulated camera of Ablett et al. (2021),
+#: whose images are 64x48 as ours
 CAMERA_FOVY_DEG = 70.0
 #: distance from the camera centre to the workspace centre along the optical axis, metres.
-#: The paper's simulated platform uses 0.3 m (its authors' ``cam_workspace_distance``). At
-#: 0.35 m and 70 deg a 5 cm block is about 35 pixels of 64x48 and the gripper about 100 at
-#: the start of an episode (``benchmarks/framing.py``, docs/tasks.md), and the camera stays
-#: above the hand's working heights.
+#: The paper's simulated platform uses 0.3 m (its authors' ``cam_workspace_distance``);
+#: 0.35 m keeps the camera above the hand's working heights while the objects stay large at
+#: 64x48 (measured by ``benchmarks/framing.py``; the figures and the reasons are in
+#: docs/tasks.md, "Framing").
 CAMERA_DISTANCE = 0.35
 #: the optical axis' angle from straight down, degrees, and the heading of its horizontal
 #: part, degrees from B's +x towards -y: the camera stands to the left of the workspace and
