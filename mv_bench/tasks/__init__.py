@@ -3,7 +3,7 @@
 Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
-from mv_bench.tasks.base import VIEWS, MVEnv
+from mv_bench.tasks.base import POLICY_KEYS, VIEWS, MVEnv, NonFiniteActionError
 from mv_bench.tasks.door import MVDoor
 from mv_bench.tasks.drawer import MVDrawer
 from mv_bench.tasks.lift import MVLift
@@ -48,4 +48,5 @@ def make_env(task: str, view: str = "multiview", **kwargs):
     return robosuite.make(env_name(task), robots="MVPanda", view=view, **kwargs)
 
 
-__all__ = ["TASKS", "VIEWS", "MVEnv", "UnknownTaskError", "env_name", "task_class", "make_env"]
+__all__ = ["TASKS", "VIEWS", "POLICY_KEYS", "MVEnv", "NonFiniteActionError", "UnknownTaskError", "env_name",
+           "task_class", "make_env"]

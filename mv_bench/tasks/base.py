@@ -48,10 +48,24 @@ from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, sample_base_pose
 
 VIEWS = ("fixed", "multiview")
+#: the observations a policy may use (the paper's inputs, listed in the module docstring;
+#: no privileged state): what outside policies are given (``mv-bench eval``) and what the
+#: gymnasium wrapper exposes
+POLICY_KEYS = (
+    "basecam_image",
+    "basecam_depth",
+    "robot0_base_to_eef_pos",
+    "robot0_base_to_eef_quat",
+    "robot0_gripper_qpos_history",
+)
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
 #: per-pixel ground-truth classes of ``MVEnv.basecam_labels``
 LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT = 0, 1, 2
 LABEL_NAMES = ("elsewhere", "gripper", "object")
+
+
+class NonFiniteActionError(ValueError):
+    """An action with a NaN or infinite entry, refused by :meth:`MVEnv.step` (one-line message)."""
 
 
 class MVArena(Arena):
@@ -288,6 +302,16 @@ class MVEnv(ManipulationEnv):
         raise RuntimeError(f"arm IK did not reach the gripper target {pos_B} (residual {np.abs(err).max():.2e})")
 
     # --- stepping and success -------------------------------------------------------------
+    def step(self, action):
+        """robosuite's step; an action with a NaN or infinite entry raises
+        :class:`NonFiniteActionError` (a ValueError) before anything moves."""
+        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            entries = ", ".join(f"entry {i} is {values[i]}" for i in bad)
+            raise NonFiniteActionError(f"non-finite action: {entries} (of {values.size})")
+        return super().step(action)
+
     def _post_action(self, action):
         reward, done, info = super()._post_action(action)
         self._success_streak = self._success_streak + 1 if self._check_success() else 0
@@ -508,5 +532,5 @@ def _fast_render_settings(task_model) -> None:
             el.set(k, v)
 
 
-__all__ = ["MVEnv", "MVArena", "VIEWS", "add_table", "LABEL_ELSEWHERE", "LABEL_GRIPPER", "LABEL_OBJECT",
-           "LABEL_NAMES"]
+__all__ = ["MVEnv", "MVArena", "VIEWS", "POLICY_KEYS", "NonFiniteActionError", "add_table", "LABEL_ELSEWHERE",
+           "LABEL_GRIPPER", "LABEL_OBJECT", "LABEL_NAMES"]

@@ -15,16 +15,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from mv_bench.tasks import TASKS, VIEWS, make_env
-
-#: the observations a policy may use (the paper's inputs; no privileged state)
-POLICY_KEYS = (
-    "basecam_image",
-    "basecam_depth",
-    "robot0_base_to_eef_pos",
-    "robot0_base_to_eef_quat",
-    "robot0_gripper_qpos_history",
-)
+from mv_bench.tasks import POLICY_KEYS, TASKS, VIEWS, make_env
 
 
 class MVGymEnv(gymnasium.Env):
