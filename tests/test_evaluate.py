@@ -256,3 +256,89 @@ def test_a_worker_error_is_a_runtime_error_with_its_traceback():
     assert eval_workers() == []
     with pytest.raises(ValueError, match="episodes"):
         evaluate(lambda: (lambda obs: np.zeros(7)), "door", "multiview", 0)
+
+
+# --------------------------------------------------------------------------------------
+# what the policy is given, and actions that are not finite
+# --------------------------------------------------------------------------------------
+class KeyRecorder:
+    """A stateless policy with ``act_batch`` that records the keys of what it is given."""
+
+    def __init__(self):
+        self.seen = set()
+
+    def reset(self):
+        pass
+
+    def __call__(self, obs):
+        return self.act_batch([obs])[0]
+
+    def act_batch(self, obs_list):
+        for obs in obs_list:
+            self.seen.update(obs)
+        return np.zeros((len(obs_list), 7))
+
+
+def test_policy_keys_filter_what_the_policy_is_given_and_the_result_lists_them(tmp_path):
+    from mv_bench.benchmark.records import eval_result_fields
+    from mv_bench.tasks import POLICY_KEYS
+
+    for keys in (POLICY_KEYS, None):
+        for batched in (True, False):
+            recorder = KeyRecorder()
+            policy = recorder if batched else CallablePolicy(recorder)
+            res = evaluate(lambda: policy, "door", "multiview", 2, env_kwargs={"horizon": 2}, progress=False,
+                           lanes=2, policy_keys=keys)
+            assert res["observation_keys"] == sorted(recorder.seen)
+            fields = eval_result_fields(res, str(tmp_path))
+            assert fields["observation_keys"] == res["observation_keys"]
+            if keys is not None:
+                assert recorder.seen == set(POLICY_KEYS) and fields["privileged"] is False
+            else:
+                assert {"base_pose", *POLICY_KEYS} <= recorder.seen and fields["privileged"] is True
+            assert res["episode_failure_reason"] == [None, None]
+            assert not np.isnan(res["episode_base_yaw"]).any()  # read from the whole observation either way
+
+
+class Poisoned:
+    """Policy i of an evaluation (one per lane) acts with a NaN (policy 0) or an inf
+    (policy 1) entry at step 2 of its first episode; zeros otherwise."""
+
+    def __init__(self, i):
+        self.i, self.episodes, self.t = i, 0, 0
+
+    def reset(self):
+        self.episodes += 1
+        self.t = 0
+
+    def __call__(self, obs):
+        self.t += 1
+        action = np.zeros(7)
+        if self.episodes == 1 and self.t == 3:
+            action[3 + self.i] = np.nan if self.i == 0 else np.inf
+        return action
+
+
+def test_a_non_finite_action_fails_its_episode_and_the_evaluation_goes_on(capsys):
+    from mv_bench.benchmark.evaluate import NON_FINITE_ACTION
+
+    results = {}
+    for workers in (1, 2):
+        made = []
+
+        def factory():
+            made.append(Poisoned(len(made)))
+            return made[-1]
+
+        results[workers] = evaluate(factory, "door", "multiview", 4, workers=workers, env_kwargs={"horizon": 5},
+                                    lanes=2, progress=False)
+    one, two = results[1], results[2]
+    for key in PER_EPISODE + ("episode_failure_reason",):
+        assert one[key] == two[key], key
+    # episodes 0 and 1 (lanes 0 and 1) end at their third action, after 2 steps; 2 and 3 run to the horizon
+    assert one["episode_failure_reason"] == [NON_FINITE_ACTION, NON_FINITE_ACTION, None, None]
+    assert one["episode_steps"] == [2, 2, 5, 5] and one["episode_success"] == [False] * 4
+    assert one["successes"] == 0 and one["episodes"] == 4
+    err = capsys.readouterr().err
+    assert "episode 0" in err and "non-finite action: entry 3 is nan (of 7)" in err
+    assert "episode 1" in err and "entry 4 is inf" in err

@@ -118,23 +118,46 @@ def test_ray_backend_gives_the_local_results(smoke_run, tmp_path):
 def test_outside_policy_enters_the_leaderboard(smoke_run, tmp_path):
     module = tmp_path / "my_policies.py"
     module.write_text("import numpy as np\n"
+                      "from mv_bench.tasks import POLICY_KEYS\n"
                       "class Still:\n"
+                      "    def __init__(self, privileged):\n        self.privileged = privileged\n"
                       "    def reset(self):\n        pass\n"
-                      "    def __call__(self, obs):\n        return np.zeros(7)\n"
-                      "def make_policy():\n    return Still()\n")
+                      "    def __call__(self, obs):\n"
+                      "        assert ('base_pose' in obs) == self.privileged, sorted(obs)\n"
+                      "        assert set(POLICY_KEYS) <= set(obs), sorted(obs)\n"
+                      "        return np.zeros(7)\n"
+                      "def make_policy():\n    return Still(False)\n"
+                      "def make_privileged():\n    return Still(True)\n")
     results = smoke_run["results"]
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
     out = mv_bench("eval", "--policy", "my_policies:make_policy", "--task", "door", "--view", "multiview",
                    "--episodes", "2", "--name", "still", "--results", results, "--quiet", env=env)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "0/2 successes" in out.stdout
+    assert "0/2 successes" in out.stdout and "privileged" not in out.stdout
+    privileged = mv_bench("eval", "--policy", "my_policies:make_privileged", "--task", "door", "--view",
+                          "multiview", "--episodes", "2", "--name", "peek", "--results", results, "--quiet",
+                          "--observations", "all", env=env)
+    assert privileged.returncode == 0, privileged.stderr[-2000:]
+    assert "with privileged observations" in privileged.stdout
+    from mv_bench.tasks import POLICY_KEYS
+
+    outside = {r["policy"]: r for r in records.load_records(os.path.join(results, "runs"), suite="outside")}
+    assert outside["still"]["observation_keys"] == sorted(POLICY_KEYS) and outside["still"]["privileged"] is False
+    assert "base_pose" in outside["peek"]["observation_keys"] and outside["peek"]["privileged"] is True
+    # the suite's own policies are given the policy keys too, and every eval record lists them
+    for r in records.load_records(os.path.join(results, "runs"), kind="eval", suite="smoke"):
+        assert r["observation_keys"] == sorted(POLICY_KEYS) and r["privileged"] is False
     again = mv_bench("eval", "--policy", "my_policies:make_policy", "--task", "door", "--view", "multiview",
                      "--episodes", "2", "--name", "still", "--results", results, env=env)
     assert again.returncode == 2 and "exists" in again.stderr
     report = mv_bench("report", "--runs", os.path.join(results, "runs"), "--out", results)
     assert report.returncode == 0, report.stderr[-2000:]
     with open(os.path.join(results, "leaderboard.csv")) as f:
-        assert "still" in f.read()
+        text = f.read()
+    assert "still" in text
+    with open(os.path.join(results, "leaderboard.md")) as f:
+        text = f.read()
+    assert "| still |" in text and "| peek (privileged) |" in text
 
 
 @pytest.mark.parametrize("args, message", [

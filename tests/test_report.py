@@ -165,6 +165,22 @@ def test_markdown_names_and_provenance(made):
     assert "## View robustness" in text
 
 
+def test_a_policy_given_privileged_observations_has_its_own_marked_row(tmp_path):
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    for job, n, privileged in (("eval/mine/door/multiview", 3, False), ("eval/mine_all/door/multiview", 9, True)):
+        _eval(runs, out, job, "door", n, suite="outside", videos=False, policy="mine", train_view=None,
+              train_yaw_range=None, demos=None, seed=None, privileged=privileged)
+    result = report.write_report(runs, out)
+    rows = {w["privileged"]: w for w in result["leaderboard"]}
+    assert set(rows) == {False, True} and (rows[False]["successes"], rows[True]["successes"]) == (3, 9)
+    assert "| door | mine (privileged) | — | T_m | 0.90 |" in result["leaderboard_md"]
+    assert "| door | mine | — | T_m | 0.30 |" in result["leaderboard_md"]
+    with open(result["leaderboard_csv"], newline="") as f:
+        assert sorted(w["privileged"] for w in csv.DictReader(f)) == ["False", "True"]
+    with open(result["index_html"], encoding="utf-8") as f:
+        assert "mine (privileged)" in f.read()
+
+
 def test_robustness_is_width_weighted(made):
     runs, out, result = made
     robust = _row(result["robustness"], policy="bc_multiview")

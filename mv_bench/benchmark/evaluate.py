@@ -17,6 +17,18 @@ next step. With ``workers=1`` every lane's env lives in this process; with ``wor
 they live in W spawn-context worker processes (lane j in worker ``j % W``), each holding
 its lanes' envs and answering over a pipe; the policy stays in this process.
 
+**Observations.** With ``policy_keys`` (a tuple of observation keys: the policy
+observations, ``mv_bench.tasks.POLICY_KEYS``, for every policy the benchmark scores) a
+policy is given only those keys of each observation; without it (None, the default) the
+whole observation, privileged keys included. The result lists the keys the policy was
+given (``observation_keys``).
+
+**Non-finite actions.** An action with a NaN or infinite entry is refused by the env
+(``mv_bench.tasks.NonFiniteActionError``, before anything moves, in this process or in a
+worker): its episode ends there as a failure, its ``episode_failure_reason``
+``"non-finite action"`` (None for every episode that ran to its end), and the evaluation
+goes on with the next episode.
+
 **Policies.** ``policy_factory()`` returns anything :func:`mv_bench.training.policy.as_policy`
 accepts. A policy with ``act_batch(obs_list)`` (a :class:`~mv_bench.training.policy.CheckpointPolicy`)
 is built once, and at each step runs once on the observations of all lanes in progress,
@@ -55,6 +67,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 import traceback
 
@@ -76,6 +89,8 @@ VIDEO_FRAME_S = 0.1
 _JOIN_S = 10.0
 
 OUTCOMES = ("success", "failure")
+#: ``episode_failure_reason`` of an episode ended by an action with a NaN or inf entry
+NON_FINITE_ACTION = "non-finite action"
 
 
 def episode_seeds(env_seed: int, n: int) -> list[int]:
@@ -90,11 +105,24 @@ def episode_seeds(env_seed: int, n: int) -> list[int]:
 # --------------------------------------------------------------------------------------
 # envs: in this process, or in worker processes
 # --------------------------------------------------------------------------------------
+class _Refused:
+    """A step the env refused: the action had a NaN or inf entry (its one-line ``message``)."""
+
+    def __init__(self, message: str):
+        self.message = message
+
+
 def _env_op(env, op: str, arg):
-    """``("reset", seed)`` -> obs; ``("step", action)`` -> (obs, reward, done, success)."""
+    """``("reset", seed)`` -> obs; ``("step", action)`` -> (obs, reward, done, success), or
+    :class:`_Refused` for a non-finite action."""
+    from mv_bench.tasks import NonFiniteActionError
+
     if op == "reset":
         return env.reset(seed=arg)
-    obs, reward, done, info = env.step(arg)
+    try:
+        obs, reward, done, info = env.step(arg)
+    except NonFiniteActionError as err:
+        return _Refused(str(err))
     return obs, float(reward), bool(done), bool(info.get("success", False))
 
 
@@ -256,6 +284,7 @@ class _Episode:
         self.ret = 0.0
         self.success = False
         self.base_yaw = float("nan")
+        self.failure_reason = None
         self.spreads = []
         self.frames = [] if record else None
 
@@ -269,7 +298,7 @@ def _write_gif(path: str, frames) -> None:
 
 def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int = 100, workers: int = 1,
              env_kwargs: dict | None = None, video_dir: str | None = None, video_stem: str = "rollout",
-             progress: bool = True, desc: str | None = None, lanes: int = LANES) -> dict:
+             progress: bool = True, desc: str | None = None, lanes: int = LANES, policy_keys=None) -> dict:
     """Evaluate a policy on ``episodes`` episodes of ``task`` in ``view`` (see the module
     docstring).
 
@@ -284,6 +313,7 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
         progress, desc: the tqdm bar over episodes and its label.
         lanes: env slots stepped together (:data:`LANES`); results depend on it in the
             policy's float rounding.
+        policy_keys: the observation keys the policy is given (None: all of them).
 
     Returns a dict: ``episode_seeds``, ``episode_success`` [bool], ``episode_returns``
     [float], ``episode_steps`` [int] (control steps), ``episode_base_yaw`` [float] (radians,
@@ -291,9 +321,11 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     ``successes``, ``episodes``, ``success_rate``, ``mean_base_yaw`` (radians), ``steps``
     (total control steps), ``wall_time_s`` (seconds, worker start-up included), ``videos``
     ({"success": path, "failure": path}, those written), ``workers`` and ``lanes`` (as
-    used); for a policy that reports per-row ``last_spreads`` from ``act_batch`` (an
-    ensemble checkpoint) also ``episode_spread`` [float] (each episode's mean member
-    spread over its steps) and ``mean_spread`` (over all steps).
+    used), ``episode_failure_reason`` [str or None] (``"non-finite action"``, or None),
+    ``observation_keys`` (sorted: the keys the policy was given); for a policy that
+    reports per-row ``last_spreads`` from ``act_batch`` (an ensemble checkpoint) also
+    ``episode_spread`` [float] (each episode's mean member spread over its steps) and
+    ``mean_spread`` (over all steps).
     """
     from tqdm import tqdm
 
@@ -320,7 +352,8 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     def wanted(index) -> bool:
         return video_dir is not None and any(best[o] is None or best[o].index > index for o in OUTCOMES)
 
-    success, returns, steps, yaws, spreads = ([None] * episodes for _ in range(5))
+    success, returns, steps, yaws, spreads, reasons = ([None] * episodes for _ in range(6))
+    received = set()  # the observation keys the policy was given
     bar = tqdm(total=episodes, desc=desc or f"eval {task}/{view}", unit="ep", disable=not progress)
     envs = None
     finished = False
@@ -346,12 +379,17 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
                     obs, done = results[lane], False
                     ep.base_yaw = float(np.asarray(obs["base_pose"])[3])
                     policies[lane].reset()
+                elif isinstance(results[lane], _Refused):  # the action had a NaN or inf entry
+                    obs, done = None, True
+                    ep.failure_reason, ep.success = NON_FINITE_ACTION, False
+                    tqdm.write(f"{desc or f'eval {task}/{view}'}: episode {ep.index} (seed {seeds[ep.index]}) "
+                               f"failed: {results[lane].message}", file=sys.stderr)
                 else:
                     obs, reward, done, ok = results[lane]
                     ep.steps += 1
                     ep.ret += reward
                     ep.success = ep.success or ok
-                if ep.frames is not None:
+                if ep.frames is not None and obs is not None:
                     if wanted(ep.index):
                         ep.frames.append(np.array(obs["basecam_image"]))
                     else:
@@ -359,6 +397,7 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
                 if done:
                     k = ep.index
                     success[k], returns[k], steps[k], yaws[k] = ep.success, ep.ret, ep.steps, ep.base_yaw
+                    reasons[k] = ep.failure_reason
                     spreads[k] = float(np.mean(ep.spreads)) if ep.spreads else None
                     outcome = OUTCOMES[0] if ep.success else OUTCOMES[1]
                     if ep.frames is not None and (best[outcome] is None or best[outcome].index > k):
@@ -367,6 +406,9 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
                     bar.set_postfix(success=sum(bool(s) for s in success))
                     del running[lane]
                     continue
+                if policy_keys is not None:
+                    obs = {key: obs[key] for key in policy_keys if key in obs}
+                received.update(obs)
                 acting.append(lane)
                 observations.append(obs)
             requests = {}
@@ -410,6 +452,8 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
         "episode_returns": [float(r) for r in returns],
         "episode_steps": [int(s) for s in steps],
         "episode_base_yaw": [float(y) for y in yaws],
+        "episode_failure_reason": reasons,
+        "observation_keys": sorted(received),
         "successes": n_success,
         "episodes": episodes,
         "success_rate": n_success / episodes,
@@ -427,4 +471,4 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     return out
 
 
-__all__ = ["LANES", "CONSTRUCTION_SEED", "episode_seeds", "evaluate"]
+__all__ = ["LANES", "CONSTRUCTION_SEED", "NON_FINITE_ACTION", "episode_seeds", "evaluate"]

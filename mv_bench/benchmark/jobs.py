@@ -116,20 +116,31 @@ def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
             "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"]}
 
 
+#: what a scored policy is given: ``"policy"``, the policy observations
+#: (``mv_bench.tasks.POLICY_KEYS``), or ``"all"``, privileged keys included (research; the
+#: record is marked ``privileged``)
+OBSERVATIONS = ("policy", "all")
+
+
 def evaluate_condition(policy_factory, task: str, eval_view: str, yaw_range, episodes: int, env_seed: int,
                        workers: int, lanes: int, results: str, suite: str, job_id: str, videos: bool,
-                       progress: bool) -> dict:
+                       progress: bool, observations: str = "policy") -> dict:
     """Evaluate ``policy_factory()``'s policy in one condition (``eval_view``, and base yaws
     in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.benchmark.evaluate.evaluate`,
-    its GIFs (``videos``) in ``<results>/videos/<suite>/``; returns the record's result
-    fields (:func:`records.eval_result_fields`)."""
+    giving it the ``observations`` (:data:`OBSERVATIONS`), its GIFs (``videos``) in
+    ``<results>/videos/<suite>/``; returns the record's result fields
+    (:func:`records.eval_result_fields`)."""
     from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.tasks import POLICY_KEYS
 
+    if observations not in OBSERVATIONS:
+        raise ValueError(f"observations must be one of {OBSERVATIONS}, got {observations!r}")
     env_kwargs = {} if yaw_range is None else {"base_yaw_range": tuple(yaw_range)}
     video_dir = os.path.join(results, "videos", suite) if videos else None
     result = evaluate(policy_factory, task, eval_view, episodes, env_seed=env_seed, workers=workers,
                       env_kwargs=env_kwargs, video_dir=video_dir, video_stem=job_id.replace("/", "_"),
-                      progress=progress, desc=job_id, lanes=lanes)
+                      progress=progress, desc=job_id, lanes=lanes,
+                      policy_keys=POLICY_KEYS if observations == "policy" else None)
     return records.eval_result_fields(result, results)
 
 
@@ -167,4 +178,4 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
                                time.perf_counter() - start, **fields)
 
 
-__all__ = ["Paths", "execute", "evaluate_condition", "train_device"]
+__all__ = ["Paths", "OBSERVATIONS", "execute", "evaluate_condition", "train_device"]

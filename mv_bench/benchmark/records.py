@@ -35,6 +35,11 @@ Common fields::
     episodes, successes, success_rate
     episode_success [bool], episode_returns [float], episode_steps [int],
     episode_base_yaw [float] (radians, the base yaw of each episode), mean_base_yaw
+    episode_failure_reason [str or null]: "non-finite action" for an episode ended by an
+                  action with a NaN or inf entry (a failure), else null
+    observation_keys  the observation keys the policy was given (sorted)
+    privileged    true when those include keys beyond the policy observations
+                  (mv_bench.tasks.POLICY_KEYS: ``mv-bench eval --observations all``)
     videos        {"success": path, "failure": path} relative to the results folder
                   (either may be missing: no such episode)
 
@@ -61,13 +66,17 @@ VERSIONED = ("mv_bench", "robosuite", "mujoco", "robomimic", "torch", "torchvisi
 
 #: the fields of an eval record that come from ``mv_bench.benchmark.evaluate.evaluate``'s result
 EVAL_RESULT_FIELDS = ("episodes", "successes", "success_rate", "episode_success", "episode_returns", "episode_steps",
-                      "episode_base_yaw", "mean_base_yaw", "lanes")
+                      "episode_base_yaw", "mean_base_yaw", "lanes", "episode_failure_reason", "observation_keys")
 
 
 def eval_result_fields(result: dict, results_dir: str) -> dict:
-    """An evaluation's outcome as eval-record fields: :data:`EVAL_RESULT_FIELDS` and the
-    videos, their paths relative to ``results_dir``."""
+    """An evaluation's outcome as eval-record fields: :data:`EVAL_RESULT_FIELDS`,
+    ``privileged`` (keys beyond the policy observations were given) and the videos, their
+    paths relative to ``results_dir``."""
+    from mv_bench.tasks import POLICY_KEYS
+
     fields = {k: result[k] for k in EVAL_RESULT_FIELDS}
+    fields["privileged"] = bool(set(result["observation_keys"]) - set(POLICY_KEYS))
     fields["videos"] = {k: os.path.relpath(v, results_dir) for k, v in result.get("videos", {}).items()}
     return fields
 

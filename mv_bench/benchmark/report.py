@@ -62,7 +62,8 @@ _POLICY_COLOURS = {"bc_multiview": "tab:blue", "bc_fixed": "tab:orange"}
 _OUTSIDE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 DASH = "—"
 LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_view", "demos", "success_mean",
-                      "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes")
+                      "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes",
+                      "privileged")
 ROBUSTNESS_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "robustness", "ranges",
                      "width_rad", "yaw_lo", "yaw_hi", "seeds", "episodes")
 TRAINING_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "seed", "members", "epochs",
@@ -138,21 +139,23 @@ def label(policy: str) -> str:
 
 def leaderboard(records: list) -> list:
     """Rows (dicts with :data:`LEADERBOARD_FIELDS`) of the in-distribution eval records
-    (``yaw_range`` null), one per (suite, task, policy, train_view, eval_view, demos),
-    sorted by task, demos, policy, eval view and suite."""
+    (``yaw_range`` null), one per (suite, task, policy, train_view, eval_view, demos,
+    privileged: the policy was given privileged observations), sorted by task, demos,
+    policy, eval view and suite."""
     groups = {}
     for r in records:
         if r.get("yaw_range") is None:
-            key = (r["suite"], r["task"], r["policy"], r.get("train_view"), r["eval_view"], r.get("demos"))
+            key = (r["suite"], r["task"], r["policy"], r.get("train_view"), r["eval_view"], r.get("demos"),
+                   bool(r.get("privileged")))
             groups.setdefault(key, []).append(r)
     rows = []
-    for (suite, task, policy, train_view, eval_view, demos), group in groups.items():
+    for (suite, task, policy, train_view, eval_view, demos, privileged), group in groups.items():
         rates, episodes, successes = _seed_rates(group)
         lo, hi = wilson_interval(successes, episodes)
         rows.append({"suite": suite, "task": task, "policy": policy, "label": label(policy), "train_view": train_view,
                      "eval_view": eval_view, "demos": demos, "success_mean": float(np.mean(rates)),
                      "success_2sigma": _band(rates), "success_ci95_lo": lo, "success_ci95_hi": hi,
-                     "seeds": len(rates), "episodes": episodes, "successes": successes})
+                     "seeds": len(rates), "episodes": episodes, "successes": successes, "privileged": privileged})
     rows.sort(key=lambda w: (w["task"], _demos_order(w["demos"]), _policy_order(w["policy"]),
                              _view_order(w["eval_view"]), w["suite"]))
     return rows
@@ -312,7 +315,8 @@ def _plain(value):
 def _leaderboard_cells(w, policy=label, view=lambda v: VIEW_NAMES.get(v, v), esc=_plain) -> list:
     """One leaderboard row's cells after :data:`LEADERBOARD_HEADER`; ``policy``, ``view``
     and ``esc`` format them for Markdown (default) or HTML."""
-    return [esc(w["task"]), policy(w["policy"]), DASH if w["demos"] is None else esc(w["demos"]),
+    privileged = esc(" (privileged)") if w.get("privileged") else ""  # given privileged observations
+    return [esc(w["task"]), policy(w["policy"]) + privileged, DASH if w["demos"] is None else esc(w["demos"]),
             view(w["eval_view"]), _fmt(w["success_mean"]), esc(_band_text(w["success_2sigma"], w["seeds"])),
             esc(_ci_text(w)), esc(w["seeds"]), esc(w["episodes"])]
 

@@ -2,7 +2,7 @@
 
     mv-bench eval --policy my_module:make_policy --task door --view multiview \\
         [--name NAME] [--episodes 50] [--env-seed 100] [--workers 1] [--yaw-range LO HI] \\
-        [--results results] [--videos]
+        [--results results] [--videos] [--observations policy|all]
 
 ``--policy`` is ``module:function`` (``function()`` returns a policy: anything with
 ``reset()`` and ``__call__(obs) -> action``, see ``mv_bench.training.policy``; ``module``
@@ -11,6 +11,11 @@ policy sees the same initial conditions as the suites' policies (env seed 100 by
 default). The record goes to ``<results>/runs/outside/eval/<name>/<task>/<view>.json``
 (suite ``outside``), and ``mv-bench report`` lists it under ``NAME``. An existing record
 of the same name and condition is an error, never overwritten.
+
+The policy is given only the policy observations (``mv_bench.tasks.POLICY_KEYS``, the
+gymnasium wrapper's keys). ``--observations all`` gives it every key, privileged state
+included, for research: its record and its leaderboard row are marked ``privileged``.
+The record lists the keys the policy was given (``observation_keys``).
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ import sys
 import time
 
 from mv_bench.benchmark import records
+from mv_bench.benchmark.jobs import OBSERVATIONS
 
 PROG = "mv-bench eval"
 SUITE = "outside"
@@ -63,8 +69,11 @@ def default_name(spec: str) -> str:
 
 def score(spec: str, task: str, view: str, name: str | None = None, episodes: int = 50, env_seed: int = 100,
           workers: int = 1, yaw_range=None, results: str = "results", videos: bool = False,
-          progress: bool = True) -> dict:
-    """Evaluate policy ``spec`` and write its record; returns the record."""
+          progress: bool = True, observations: str = "policy") -> dict:
+    """Evaluate policy ``spec`` and write its record; returns the record. The policy is
+    given the ``observations`` of :data:`mv_bench.benchmark.jobs.OBSERVATIONS`: the policy
+    observations only (``"policy"``), or all of them (``"all"``; the record is marked
+    ``privileged``)."""
     from mv_bench.benchmark.evaluate import LANES
     from mv_bench.benchmark.jobs import evaluate_condition
     from mv_bench.benchmark.suite import condition_name, config_hash
@@ -78,6 +87,8 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
         raise ScoreError(f"unknown view {view!r} (views: {', '.join(VIEWS)})")
     if episodes < 1 or workers < 1:
         raise ScoreError("--episodes and --workers must be at least 1")
+    if observations not in OBSERVATIONS:
+        raise ScoreError(f"--observations {observations!r}: use one of {', '.join(OBSERVATIONS)}")
     name = name or default_name(spec)
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", name):
         raise ScoreError(f"--name {name!r}: use letters, digits and _.+- only")
@@ -88,12 +99,12 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
     factory = policy_factory(spec)
     start = time.perf_counter()
     settings = {"policy_source": spec, "task": task, "eval_view": view, "yaw_range": yaw_range, "episodes": episodes,
-                "env_seed": env_seed}
+                "env_seed": env_seed, "observations": observations}
     fields = {"policy": name, "policy_source": spec, "train_view": None, "train_yaw_range": None, "demos": None,
               "seed": None, "eval_view": view, "yaw_range": list(yaw_range) if yaw_range is not None else None,
               "env_seed": env_seed}
     fields.update(evaluate_condition(factory, task, view, yaw_range, episodes, env_seed, workers, LANES, results,
-                                     SUITE, job, videos, progress))
+                                     SUITE, job, videos, progress, observations))
     record = records.make_record("eval", SUITE, job, task, config_hash(settings), time.perf_counter() - start,
                                  **fields)
     records.write_record(path, record)
@@ -114,18 +125,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--results", default="results", help="results folder (default results)")
     parser.add_argument("--videos", action="store_true", help="save one success and one failure GIF")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--observations", choices=OBSERVATIONS, default="policy",
+                        help="what the policy is given: the policy observations (default), or all of them, "
+                             "privileged state included (research: the record and its leaderboard row are marked "
+                             "privileged)")
 
 
 def run(args) -> int:
     try:
         record = score(args.policy, args.task, args.view, name=args.name, episodes=args.episodes,
                        env_seed=args.env_seed, workers=args.workers, yaw_range=args.yaw_range, results=args.results,
-                       videos=args.videos, progress=not args.quiet)
+                       videos=args.videos, progress=not args.quiet, observations=args.observations)
     except ScoreError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     print(f"{PROG}: {record['policy']} on {record['task']}/{record['eval_view']}: {record['successes']}/"
-          f"{record['episodes']} successes ({100 * record['success_rate']:.0f}%); record {record['_path']}")
+          f"{record['episodes']} successes ({100 * record['success_rate']:.0f}%)"
+          + (" with privileged observations" if record["privileged"] else "") + f"; record {record['_path']}")
     return 0
 
 
