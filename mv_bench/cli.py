@@ -124,7 +124,11 @@ def _collect(args) -> int:
     env_name(args.task)
     if args.episodes < 1 or args.workers < 1:
         raise BadArgument("--episodes and --workers must be at least 1")
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    folder = os.path.dirname(os.path.abspath(args.out))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as err:
+        raise BadArgument(f"--out {args.out}: cannot make its folder {folder} ({err.strerror or err})") from None
     noise = DARTNoise(sigma=args.dart_sigma) if args.dart_sigma > 0 else None
     report = collect(args.task, args.view, args.episodes, args.out, seed=args.seed, workers=args.workers,
                      noise=noise, resume=args.resume, counts=args.demo_counts or DEMO_COUNTS)

@@ -122,6 +122,22 @@ def test_a_task_without_an_expert_is_a_clear_error_before_anything_is_written(tm
     assert main(["collect", "--task", "lift", "--view", "fixed", "--episodes", "1", "--out", str(out)]) == 2
 
 
+def test_collect_into_a_folder_that_cannot_be_written_is_a_one_line_error(tmp_path, capsys):
+    from mv_bench.cli import main
+
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("not a folder")
+    unwritable = "/proc/x.hdf5" if os.path.isdir("/proc/self") else None  # /proc takes no new files, even as root
+    for out, message in ((str(a_file / "x.hdf5"), "cannot make its folder"), (unwritable, "cannot write in /proc")):
+        if out is None:
+            continue
+        code = main(["collect", "--task", "lift", "--view", "fixed", "--episodes", "1", "--out", out])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.startswith("mv-bench: error:") and message in err and "\n" not in err, err
+    with pytest.raises(DatasetError, match="cannot write in"):
+        collect("lift", "fixed", 1, str(a_file) + "/x.hdf5", progress=False)
+
+
 def test_validate_rejects_bad_files(tmp_path, lift_dataset):
     text = tmp_path / "notes.hdf5"
     text.write_text("not a dataset\n")

@@ -524,6 +524,23 @@ def test_unknown_config_key_is_a_one_line_error(door_dataset, tmp_path, capsys, 
     assert not os.path.exists(tmp_path / "o")
 
 
+def test_a_dataset_that_is_not_hdf5_or_not_robomimic_is_a_one_line_error(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    err = one_line_error(capsys, ["--config", QUICK, "--dataset", str(notes), "--output", str(tmp_path / "o")])
+    assert "is not an HDF5 file" in err
+    empty = str(tmp_path / "empty.hdf5")
+    with h5py.File(empty, "w") as f:
+        f.create_group("other")
+    err = one_line_error(capsys, ["--config", QUICK, "--dataset", empty, "--output", str(tmp_path / "o")])
+    assert "has no 'data' group" in err
+    err = one_line_error(capsys, ["--config", QUICK, "--dataset", str(tmp_path / "none.hdf5")])
+    assert "does not exist" in err
+    with pytest.raises(T.TrainError, match="not an HDF5 file"):  # the suites' train jobs call train() directly
+        T.train(T.load_config(QUICK, 1), str(notes), str(tmp_path / "o"), seed=0)
+    assert not os.path.exists(tmp_path / "o")
+
+
 def test_dataset_missing_an_observation_key_is_a_one_line_error(door_dataset, tmp_path, capsys):
     path = str(tmp_path / "no_depth.hdf5")
     shutil.copy(door_dataset, path)

@@ -75,8 +75,10 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
     expert_class(task)  # NoExpertError before anything is written
     env_kwargs = dict(env_kwargs or {})
     probe = make_env(task, view=view, **env_kwargs)
-    writer = DatasetWriter(out, env_meta(probe), resume=resume)
-    probe.close()
+    try:
+        writer = DatasetWriter(out, env_meta(probe), resume=resume)
+    finally:
+        probe.close()
     done = writer.done_attempts()
     next_attempt = done[-1] + 1 if done else 0
     have = len(done)

@@ -129,8 +129,12 @@ class DatasetWriter:
             for stale in glob.glob(os.path.join(self.parts, "*.tmp")):
                 os.remove(stale)
         else:
-            os.makedirs(self.parts)
-            atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+            try:
+                os.makedirs(self.parts)
+                atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+            except OSError as err:
+                folder = os.path.dirname(os.path.abspath(out))
+                raise DatasetError(f"{out}: cannot write in {folder} ({err.strerror or err})") from None
 
     @property
     def existing_demos(self) -> int:

@@ -210,6 +210,23 @@ def select_demos(dataset: str, config, demos: int | None, resample: bool, seed: 
     return masks[train_key], masks[valid_key], f"filter keys {train_key} / {valid_key}"
 
 
+def check_dataset_file(dataset: str) -> None:
+    """TrainError unless ``dataset`` is an HDF5 file with robomimic's ``data`` group."""
+    import h5py
+
+    if not os.path.isfile(dataset):
+        raise TrainError(f"dataset {dataset} does not exist")
+    if not h5py.is_hdf5(dataset):
+        raise TrainError(f"dataset {dataset} is not an HDF5 file (mv-bench collect makes one)")
+    try:
+        with h5py.File(dataset, "r") as f:
+            has_data = isinstance(f.get("data"), h5py.Group)
+    except OSError as err:
+        raise TrainError(f"dataset {dataset} cannot be read as HDF5 ({err})") from None
+    if not has_data:
+        raise TrainError(f"dataset {dataset} has no 'data' group: not a robomimic dataset")
+
+
 def check_dataset_keys(dataset: str, demos, obs_keys) -> None:
     import h5py
 
@@ -624,8 +641,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     from mv_bench.training.ensemble import member_seed
 
     compat.apply()
-    if not os.path.isfile(dataset):
-        raise TrainError(f"dataset {dataset} does not exist")
+    check_dataset_file(dataset)
     with config.values_unlocked():
         config.train.seed = seed
         config.train.data = os.path.abspath(dataset)
@@ -747,8 +763,7 @@ def run(args) -> int:
             raise TrainError("--patience must be at least 1")
         if args.demos is not None and args.demos < 1:
             raise TrainError("--demos must be at least 1")
-        if not os.path.isfile(args.dataset):
-            raise TrainError(f"dataset {args.dataset} does not exist")
+        check_dataset_file(args.dataset)
         config = load_config(args.config, args.ensemble, init=args.init, batching=args.batching)
         seed = config.train.seed if args.seed is None else args.seed
         output = args.output or os.path.join(config.train.output_dir, config.experiment.name, f"seed{seed}")
