@@ -300,3 +300,87 @@ def test_run_without_gpus_refuses_gpu_training_in_one_line(tmp_path):
     assert plan_.returncode == 0, plan_.stderr
     assert f"to run on local ({os.cpu_count()} cores, 1 GPU)" in plan_.stdout
     assert "train/door/multiview/10demos/seed1  (1 core, 0.5 GPU)" in plan_.stdout
+
+
+# --------------------------------------------------------------------------------------
+# one run per results and work folder
+# --------------------------------------------------------------------------------------
+HOLDER = r"""
+import sys, time
+from mv_bench.benchmark import lock
+lock.acquire(sys.argv[1], "a run that holds the folder")
+print("held", flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_second_run_is_refused_while_a_live_process_holds_the_folder_and_a_dead_ones_lock_is_taken_over(
+        tmp_path):
+    import subprocess
+
+    from mv_bench.benchmark import lock
+
+    results, work = tmp_path / "r", tmp_path / "w"
+    suite = suite_file(tmp_path, demo_counts=[10], views=["multiview"])
+    run_args = [sys.executable, "-m", "mv_bench.cli", "run", "--suite", suite, "--results", str(results),
+                "--work", str(work), "--no-report", "--quiet"]
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(results)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        held = (results / lock.LOCK_FILE).read_text()
+        out = subprocess.run(run_args, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        assert f"in use by another mv-bench run (pid {holder.pid}, since " in out.stderr
+        assert "wait for it to end, or pass another --results" in out.stderr
+        # the first is unharmed: still running, its lock as it was; nothing of the second's was made
+        assert holder.poll() is None and (results / lock.LOCK_FILE).read_text() == held
+        assert os.listdir(results) == [lock.LOCK_FILE] and not work.exists()
+        with pytest.raises(lock.LockError, match=f"pid {holder.pid}"):
+            lock.acquire(str(results), "test")
+        dry = subprocess.run(run_args + ["--dry-run"], capture_output=True, text=True, timeout=300)
+        assert dry.returncode == 0, dry.stderr  # a dry run only reads
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder is gone (killed): its lock is stale, and taken over
+    taken = lock.acquire(str(results), "test")
+    assert taken["took_over"]["pid"] == holder.pid
+    assert json.loads((results / lock.LOCK_FILE).read_text())["pid"] == os.getpid()
+    lock.release(taken)
+    assert not (results / lock.LOCK_FILE).exists()
+
+
+def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, monkeypatch):
+    from mv_bench.benchmark import lock
+    from mv_bench.cli import main
+
+    results, work = tmp_path / "r", tmp_path / "w"
+    suite = suite_file(tmp_path, demo_counts=[10], views=["multiview"])
+    seen = []
+
+    def plan_then(outcome):
+        def fake_plan(jobs, paths, resume):
+            for folder in (results, work):  # held while the run reads the records
+                seen.append(json.loads((folder / lock.LOCK_FILE).read_text())["pid"])
+            if isinstance(outcome, BaseException):
+                raise outcome
+            return [], set()
+        return fake_plan
+
+    args = ["run", "--suite", suite, "--results", str(results), "--work", str(work), "--no-report", "--quiet"]
+    for outcome in (None, RuntimeError("boom"), KeyboardInterrupt()):
+        monkeypatch.setattr(runner, "plan", plan_then(outcome))
+        if outcome is None:
+            assert main(args) == 0
+        else:
+            with pytest.raises(type(outcome)):
+                main(args)
+        assert not (results / lock.LOCK_FILE).exists() and not (work / lock.LOCK_FILE).exists()
+        assert not results.exists() and not work.exists()  # the folders it made, empty, are gone too
+    assert seen == [os.getpid()] * 6
+    # the same folder as --results and --work is locked once
+    work = results
+    monkeypatch.setattr(runner, "plan", plan_then(None))
+    assert main(["run", "--suite", suite, "--results", str(results), "--work", str(results), "--no-report",
+                 "--quiet"]) == 0
+    assert seen == [os.getpid()] * 8 and not results.exists()

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from mv_bench.benchmark import records
+from mv_bench.benchmark import lock, records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMOKE = os.path.join(ROOT, "configs", "suites", "smoke.json")
@@ -42,7 +42,11 @@ def smoke_run(tmp_path_factory):
     proc = subprocess.Popen([sys.executable, "-m", "mv_bench.cli", "run", *args], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     train_records = os.path.join(results, "runs", "smoke", "train")
+    locks = [os.path.join(folder, lock.LOCK_FILE) for folder in (results, work)]
     deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and not all(map(os.path.exists, locks)):
+        time.sleep(0.2)
+    concurrent = mv_bench("run", *args, "--resume")  # a second run while the first holds the folders
     while time.time() < deadline and proc.poll() is None:
         if os.path.isdir(train_records) and any(files for _, _, files in os.walk(train_records)):
             break
@@ -52,9 +56,20 @@ def smoke_run(tmp_path_factory):
     proc.wait()
     time.sleep(1.0)  # the job processes die with the runner (PR_SET_PDEATHSIG)
     before = snapshot(os.path.join(results, "runs"))
+    stale = [os.path.exists(path) for path in locks]
     again = mv_bench("run", *args)
     resumed = mv_bench("run", *args, "--resume")
-    return {"results": results, "work": work, "before": before, "again": again, "resumed": resumed}
+    return {"results": results, "work": work, "before": before, "again": again, "resumed": resumed, "pid": proc.pid,
+            "concurrent": concurrent, "stale": stale, "locks": locks}
+
+
+def test_a_second_run_is_refused_while_the_first_runs_and_takes_over_once_it_is_killed(smoke_run):
+    concurrent = smoke_run["concurrent"]
+    assert concurrent.returncode == 2 and len(concurrent.stderr.strip().splitlines()) == 1, concurrent.stderr
+    assert f"is in use by another mv-bench run (pid {smoke_run['pid']}, since " in concurrent.stderr
+    assert smoke_run["stale"] == [True, True]  # the killed run left its locks
+    assert f"locked by a run that is gone (pid {smoke_run['pid']}); taking it over" in smoke_run["again"].stdout
+    assert not any(map(os.path.exists, smoke_run["locks"]))  # the resumed run removed its own at the end
 
 
 def test_killed_run_resumes_without_redoing_finished_jobs(smoke_run):

@@ -43,13 +43,14 @@ import contextlib
 import ctypes
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
 import threading
 import time
 
-from mv_bench.benchmark import records
+from mv_bench.benchmark import lock, records
 from mv_bench.benchmark.jobs import Paths, execute
 from mv_bench.benchmark.records import KINDS
 from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
@@ -339,7 +340,14 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input."""
+    """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input or
+    the results or work folder in use by another run (:mod:`mv_bench.benchmark.lock`:
+    held from before the records are read until this returns, however it ends)."""
+    with contextlib.ExitStack() as held:
+        return _run(args, held)
+
+
+def _run(args, held: contextlib.ExitStack) -> int:
     start = time.perf_counter()
     try:
         suite = load_suite(args.suite, args.set)
@@ -352,6 +360,14 @@ def run(args) -> int:
                       results=os.path.abspath(args.results))
         if args.gpus is not None and args.gpus < 0:
             raise RunError("--gpus must be at least 0")
+        if not args.dry_run:  # one run per folder; a dry run only reads
+            try:
+                held.enter_context(lock.hold({paths.results: ("results folder", "--results"),
+                                              paths.work: ("work folder", "--work")},
+                                             " ".join(shlex.quote(a) for a in [PROG.split()[0], *sys.argv[1:]]),
+                                             on_take_over=_took_over))
+            except lock.LockError as err:
+                raise RunError(str(err)) from None
         jobs = expand(suite)
         todo, finished = plan(jobs, paths, args.resume)
         gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
@@ -403,6 +419,10 @@ def run(args) -> int:
     for job_id, message in outcome["failed"].items():
         print(f"{PROG}: failed: {message}", file=sys.stderr)
     return 1 if outcome["failed"] or outcome["skipped"] else 0
+
+
+def _took_over(folder: str, holder: dict) -> None:
+    print(f"{PROG}: note: {folder} was locked by a run that is gone (pid {holder['pid']}); taking it over")
 
 
 def local_gpu_ids(requested: int | None) -> list:
