@@ -384,3 +384,86 @@ def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, m
     assert main(["run", "--suite", suite, "--results", str(results), "--work", str(results), "--no-report",
                  "--quiet"]) == 0
     assert seen == [os.getpid()] * 8 and not results.exists()
+
+
+# --------------------------------------------------------------------------------------
+# progress
+# --------------------------------------------------------------------------------------
+def test_train_progress_counts_the_finished_epochs_in_the_jobs_log(tmp_path):
+    from mv_bench.benchmark.jobs import train_progress
+
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"],
+                                        train={"config": os.path.join(ROOT, "configs", "bc_quick.json"),
+                                               "overrides": {"train": {"num_epochs": 7}}})))
+    train = [j for j in jobs if j.kind == "train"][0]
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    assert train_progress(train, paths) == (0, 7)  # not started
+    folder = paths.train_dir(train.task, "multiview", 10, 1)
+    os.makedirs(folder)
+    with open(os.path.join(folder, "log.jsonl"), "w") as f:
+        f.write('{"epoch": 1}\n{"epoch": 2}\n{"epoch": 3}\n')
+    assert train_progress(train, paths) == (3, 7)
+
+
+class EpochBackend(FakeBackend):
+    """A train job 'trains' ``epochs`` epochs of 0.1 s, each a line of its log.jsonl (as
+    mv-bench train writes them), and stops there (early stopping, when fewer than the
+    config's); other jobs take no time."""
+
+    def __init__(self, paths, epochs):
+        super().__init__()
+        self.paths, self.epochs = paths, epochs
+
+    def submit(self, job, gpu=None):
+        if job.kind != "train":
+            return super().submit(job, gpu)
+
+        def work():
+            folder = self.paths.train_dir(job.task, job.params["view"], job.params["demos"], job.params["seed"])
+            os.makedirs(folder, exist_ok=True)
+            with open(os.path.join(folder, "log.jsonl"), "w") as f:
+                for epoch in range(1, self.epochs + 1):
+                    time.sleep(0.1)
+                    f.write(json.dumps({"epoch": epoch}) + "\n")
+                    f.flush()
+            time.sleep(0.1)
+            return job.id
+
+        return self.pool.submit(work)
+
+
+def test_the_train_bar_moves_per_epoch(tmp_path, monkeypatch):
+    import tqdm
+
+    from mv_bench.benchmark.jobs import train_progress
+
+    shown = {}
+
+    class Bar(tqdm.tqdm):  # what each bar shows whenever it is drawn
+        def __init__(self, *args, **kwargs):
+            shown[kwargs["desc"].strip()] = self.seen = []
+            super().__init__(*args, **kwargs)
+
+        def refresh(self, *args, **kwargs):
+            self.seen.append((self.n, self.total))
+            return super().refresh(*args, **kwargs)
+
+    monkeypatch.setattr(tqdm, "tqdm", Bar)
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"], seeds=[1, 2],
+                                        train={"config": os.path.join(ROOT, "configs", "bc_quick.json"),
+                                               "overrides": {"train": {"num_epochs": 6}}})))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    outcome = schedule(jobs, set(), EpochBackend(paths, epochs=4), cpus=1, progress=True,
+                       epochs=lambda job: train_progress(job, paths), poll_s=0.02)
+    assert not outcome["failed"] and len(outcome["done"]) == len(jobs)
+    train = shown["train"]
+    assert {total for _, total in train} == {12}  # 2 jobs x 6 epochs
+    # one job at a time (1 core): epochs 1..4 of the first (each drawn, unless the machine is too busy to
+    # poll every 0.1 s), its end (early stopped: all 6 of its epochs count), then the second's
+    seen = {n for n, _ in train}
+    assert {0, 6, 12} <= seen and seen & {1, 2, 3, 4} and seen & {7, 8, 9, 10}, train
+    assert [n for n, _ in train] == sorted(n for n, _ in train) and train[-1][0] == 12
+    # without epochs, the bar counts jobs, as the other kinds' bars do
+    shown.clear()
+    schedule(jobs, set(), EpochBackend(paths, epochs=1), cpus=2, progress=True)
+    assert {total for _, total in shown["train"]} == {2} and shown["eval"][-1] == (2, 2)

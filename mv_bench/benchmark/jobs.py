@@ -93,6 +93,30 @@ def train_device(job: Job) -> str:
     return "cuda" if job.gpus > 0 else "cpu"
 
 
+def train_config(job: Job) -> dict:
+    """A train job's robomimic config: its suite's config file with the job's overrides."""
+    with open(job.params["config"]) as f:
+        return _merge(json.load(f), job.params["overrides"])
+
+
+def train_progress(job: Job, paths: Paths) -> tuple:
+    """(epochs finished, most epochs) of train job ``job``: the lines of its
+    ``log.jsonl`` (``mv-bench train`` writes one per finished epoch) and its config's
+    ``train.num_epochs`` (early stopping may end it sooner)."""
+    p = job.params
+    try:
+        with open(os.path.join(paths.train_dir(job.task, p["view"], p["demos"], p["seed"]), "log.jsonl"), "rb") as f:
+            done = f.read().count(b"\n")
+    except OSError:
+        done = 0
+    most = train_config(job).get("train", {}).get("num_epochs")
+    if most is None:  # robomimic's default
+        from robomimic.config import config_factory
+
+        most = config_factory("bc").train.num_epochs
+    return min(done, int(most)), int(most)
+
+
 def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     import torch
 
@@ -102,8 +126,7 @@ def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     torch.set_num_threads(job.cpus)
     out = paths.train_dir(job.task, p["view"], p["demos"], p["seed"])
     os.makedirs(out, exist_ok=True)
-    with open(p["config"]) as f:
-        merged = _merge(json.load(f), p["overrides"])
+    merged = train_config(job)
     config_path = os.path.join(out, "suite_config.json")
     with open(config_path, "w") as f:
         json.dump(merged, f, indent=1)
@@ -178,4 +201,5 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
                                time.perf_counter() - start, **fields)
 
 
-__all__ = ["Paths", "OBSERVATIONS", "execute", "evaluate_condition", "train_device"]
+__all__ = ["Paths", "OBSERVATIONS", "execute", "evaluate_condition", "train_config", "train_progress",
+           "train_device"]

@@ -51,7 +51,7 @@ import threading
 import time
 
 from mv_bench.benchmark import lock, records
-from mv_bench.benchmark.jobs import Paths, execute
+from mv_bench.benchmark.jobs import Paths, execute, train_progress
 from mv_bench.benchmark.records import KINDS
 from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
 
@@ -264,11 +264,18 @@ class RayBackend:
 # --------------------------------------------------------------------------------------
 # scheduling
 # --------------------------------------------------------------------------------------
-def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progress: bool = True) -> dict:
+def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progress: bool = True, epochs=None,
+             poll_s: float = 1.0) -> dict:
     """Run ``todo`` on ``backend``: a job starts when its dependencies are finished, its
     cores fit in ``cpus`` (a job wider than ``cpus`` runs alone) and its GPU share fits on
     one of ``gpus`` GPUs (:class:`GpuPool`). Returns {"done": [ids], "failed": {id:
-    message}, "skipped": [ids whose dependency failed]}."""
+    message}, "skipped": [ids whose dependency failed]}.
+
+    ``progress``: a bar per job kind. With ``epochs`` (``job -> (epochs finished, most
+    epochs)`` of a train job, :func:`mv_bench.benchmark.jobs.train_progress`) the train
+    bar counts epochs, read every ``poll_s`` seconds while training jobs run (a job that
+    ends, early stopped or failed, counts all of its epochs), and says how many of its
+    jobs are done."""
     from tqdm import tqdm
 
     if any(job.gpus > 0 for job in todo) and gpus < 1:
@@ -276,11 +283,32 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
     pool = GpuPool(gpus)
     assigned = {}
     done, failed, skipped = set(finished), {}, []
+    # train job id -> [epochs finished, most epochs], when the train bar counts epochs
+    train_epochs = {j.id: list(epochs(j)) for j in todo if j.kind == "train"} if epochs and progress else {}
     bars = {}
     for i, kind in enumerate(KINDS):
         total = sum(j.kind == kind for j in todo)
-        if total:
+        if kind == "train" and train_epochs:
+            bars[kind] = tqdm(total=sum(most for _, most in train_epochs.values()), desc=f"{kind:8s}", unit="epoch",
+                              initial=sum(n for n, _ in train_epochs.values()), position=len(bars), leave=True)
+            bars[kind].set_postfix(jobs=f"0/{total}")
+        elif total:
             bars[kind] = tqdm(total=total, desc=f"{kind:8s}", position=len(bars), disable=not progress, leave=True)
+    ended = dict.fromkeys(KINDS, 0)
+
+    def count(job) -> None:
+        """``job`` has ended (done, failed or skipped): its bar moves."""
+        ended[job.kind] += 1
+        bar = bars[job.kind]
+        if job.id in train_epochs:
+            train_epochs[job.id][0] = train_epochs[job.id][1]
+            bar.n = sum(n for n, _ in train_epochs.values())
+            bar.set_postfix(jobs=f"{ended['train']}/{len(train_epochs)}",
+                            **({"failed": sum(1 for j in failed if j.startswith("train"))} if failed else {}))
+        else:
+            bar.update(1)
+            bar.set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
+
     waiting, running, free = list(todo), {}, cpus
     try:
         while waiting or running:
@@ -288,7 +316,7 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
                 if any(dep in failed or dep in skipped for dep in job.deps):
                     waiting.remove(job)
                     skipped.append(job.id)
-                    bars[job.kind].update(1)
+                    count(job)
                     continue
                 if all(dep in done for dep in job.deps) and (job.cpus <= free or not running):
                     gpu = pool.take(job.gpus) if job.gpus > 0 else None
@@ -302,7 +330,14 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
                 if waiting:
                     raise RuntimeError(f"jobs wait on jobs that are not in this run: {[j.id for j in waiting]}")
                 continue
-            finished_now, _ = concurrent.futures.wait(list(running), return_when=concurrent.futures.FIRST_COMPLETED)
+            training = [job for job in running.values() if job.id in train_epochs]
+            finished_now, _ = concurrent.futures.wait(list(running), timeout=poll_s if training else None,
+                                                      return_when=concurrent.futures.FIRST_COMPLETED)
+            if training:  # the epochs the running training jobs have finished
+                for job in training:
+                    train_epochs[job.id][0] = epochs(job)[0]
+                bars["train"].n = sum(n for n, _ in train_epochs.values())
+                bars["train"].refresh()
             for future in finished_now:
                 job, gpu = running.pop(future), assigned.pop(future)
                 free += job.cpus
@@ -314,8 +349,7 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
                 except Exception as err:  # noqa: BLE001  (a failed job does not stop the others)
                     failed[job.id] = str(err)
                     tqdm.write(f"{PROG}: {err}", file=sys.stderr)
-                bars[job.kind].update(1)
-                bars[job.kind].set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
+                count(job)
     finally:
         for bar in bars.values():
             bar.close()
@@ -403,7 +437,8 @@ def _run(args, held: contextlib.ExitStack) -> int:
         print(f"{PROG}: note: {gpus} GPU{'s' if gpus != 1 else ''} here, but train.gpus is 0: training runs on the "
               f"CPU (--set train.gpus=0.25 puts four training jobs on each GPU)")
     try:
-        outcome = schedule(todo, finished, backend, cpus, gpus=gpus, progress=not args.quiet)
+        outcome = schedule(todo, finished, backend, cpus, gpus=gpus, progress=not args.quiet,
+                           epochs=lambda job: train_progress(job, paths))
     finally:
         backend.shutdown()
     if not args.no_report:
