@@ -132,6 +132,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from mv_bench.benchmark.evaluate import NON_FINITE_ACTION
+
     try:
         record = score(args.policy, args.task, args.view, name=args.name, episodes=args.episodes,
                        env_seed=args.env_seed, workers=args.workers, yaw_range=args.yaw_range, results=args.results,
@@ -141,7 +143,9 @@ def run(args) -> int:
         return 2
     print(f"{PROG}: {record['policy']} on {record['task']}/{record['eval_view']}: {record['successes']}/"
           f"{record['episodes']} successes ({100 * record['success_rate']:.0f}%)"
-          + (" with privileged observations" if record["privileged"] else "") + f"; record {record['_path']}")
+          + (" with privileged observations" if record["privileged"] else "")
+          + (f", {cut} ended by a non-finite action" if (cut := record["episode_failure_reason"].count(NON_FINITE_ACTION))
+             else "") + f"; record {record['_path']}")
     return 0
 
 

@@ -1,10 +1,12 @@
 """The evaluation policy interface: anything with ``reset()`` and ``__call__(obs) -> action``,
 optionally ``act_batch(obs_list) -> actions`` for batched inference.
 
-``obs`` is an mv_bench env's raw observation dict (``env.reset()`` / ``env.step()``:
+``obs`` is an mv_bench env's observation dict (``env.reset()`` / ``env.step()``:
 ``basecam_image`` uint8 (48, 64, 3), ``basecam_depth`` float32 (48, 64, 1), the
-proprioceptive keys, and privileged keys a policy must not use); the action is a numpy
-array in the env's action space. ``reset()`` is called before each episode.
+proprioceptive keys, and privileged keys a policy must not use; ``mv-bench eval`` and
+the suites give a policy only the policy keys, ``mv_bench.tasks.POLICY_KEYS``); the
+action is a numpy array in the env's action space. ``reset()`` is called before each
+episode.
 
 ``act_batch(obs_list)`` takes the observations of several envs (one each, possibly of
 different episodes) and returns their actions as one float64 array (B, action_dim): one
