@@ -136,11 +136,12 @@ def test_outside_policy_enters_the_leaderboard(smoke_run, tmp_path):
                       "from mv_bench.tasks import POLICY_KEYS\n"
                       "class Still:\n"
                       "    def __init__(self, privileged):\n        self.privileged = privileged\n"
-                      "    def reset(self):\n        pass\n"
+                      "    def reset(self):\n        self.t = 0\n"
                       "    def __call__(self, obs):\n"
                       "        assert ('base_pose' in obs) == self.privileged, sorted(obs)\n"
                       "        assert set(POLICY_KEYS) <= set(obs), sorted(obs)\n"
-                      "        return np.zeros(7)\n"
+                      "        self.t += 1\n"
+                      "        return np.full(7, np.nan if self.privileged and self.t == 3 else 0.0)\n"
                       "def make_policy():\n    return Still(False)\n"
                       "def make_privileged():\n    return Still(True)\n")
     results = smoke_run["results"]
@@ -153,12 +154,15 @@ def test_outside_policy_enters_the_leaderboard(smoke_run, tmp_path):
                           "multiview", "--episodes", "2", "--name", "peek", "--results", results, "--quiet",
                           "--observations", "all", env=env)
     assert privileged.returncode == 0, privileged.stderr[-2000:]
-    assert "with privileged observations" in privileged.stdout
+    assert "with privileged observations, 2 ended by a non-finite action" in privileged.stdout
+    assert "non-finite action: entry 0 is nan" in privileged.stderr
     from mv_bench.tasks import POLICY_KEYS
 
     outside = {r["policy"]: r for r in records.load_records(os.path.join(results, "runs"), suite="outside")}
     assert outside["still"]["observation_keys"] == sorted(POLICY_KEYS) and outside["still"]["privileged"] is False
     assert "base_pose" in outside["peek"]["observation_keys"] and outside["peek"]["privileged"] is True
+    assert outside["peek"]["episode_failure_reason"] == ["non-finite action"] * 2
+    assert outside["peek"]["episode_steps"] == [2, 2] and outside["still"]["episode_failure_reason"] == [None, None]
     # the suite's own policies are given the policy keys too, and every eval record lists them
     for r in records.load_records(os.path.join(results, "runs"), kind="eval", suite="smoke"):
         assert r["observation_keys"] == sorted(POLICY_KEYS) and r["privileged"] is False
