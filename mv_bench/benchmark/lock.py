@@ -83,8 +83,9 @@ def _read(fd: int) -> dict | None:
 
 
 class _Locked:
-    """The lock file of ``folder``, open and ``flock``-ed, that is still the file at its
-    path (not one a releasing run has just removed)."""
+    """The lock file at ``path``, open (``fd``) and ``flock``-ed, and still the file at
+    that path (not one a releasing run has just removed); ``fd`` is None where there is
+    no file and ``create`` is false."""
 
     def __init__(self, path: str, create: bool):
         self.path, self.create = path, create

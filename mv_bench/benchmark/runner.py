@@ -303,8 +303,8 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
         if job.id in train_epochs:
             train_epochs[job.id][0] = train_epochs[job.id][1]
             bar.n = sum(n for n, _ in train_epochs.values())
-            bar.set_postfix(jobs=f"{ended['train']}/{len(train_epochs)}",
-                            **({"failed": sum(1 for j in failed if j.startswith("train"))} if failed else {}))
+            n_failed = sum(1 for j in failed if j.startswith("train"))
+            bar.set_postfix(jobs=f"{ended['train']}/{len(train_epochs)}", **({"failed": n_failed} if n_failed else {}))
         else:
             bar.update(1)
             bar.set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
