@@ -23,7 +23,8 @@ from mv_bench.tasks import TASKS, VIEWS, make_env  # noqa: E402
 
 def success_rate(task, view, episodes, noise=None):
     successes, steps = 0, []
-    env = make_env(task, view=view, seed=0)
+    # the experts act on privileged state: no camera needed (rendering does not touch the physics)
+    env = make_env(task, view=view, seed=0, has_offscreen_renderer=False)
     for i in tqdm(range(episodes), desc=f"{task}/{view}", leave=False):
         ok, n, _ = run_episode(env, make_expert(env, np.random.default_rng(10_000 + i), noise), seed=i)
         successes += ok
