@@ -47,9 +47,10 @@ class DatasetError(Exception):
 def env_meta(env) -> dict:
     """robomimic's ``env_args`` for an mv_bench env: ``env_name``, ``type`` (1:
     robosuite) and the ``env_kwargs`` that rebuild it (robot, view, yaw range, controller,
-    rates), plus mv_bench's camera settings under ``camera``."""
+    rates; ``base_yaws`` only for an env with a discrete yaw set), plus mv_bench's camera
+    settings under ``camera``."""
     controller = env.robots[0].composite_controller_config
-    return {
+    meta = {
         "env_name": type(env).__name__,
         "type": 1,
         "env_version": _robosuite_version(),
@@ -66,6 +67,9 @@ def env_meta(env) -> dict:
         },
         "camera": _jsonable(env.camera_metadata()),
     }
+    if getattr(env, "base_yaws", None) is not None:  # a training-view set (held-out-view studies)
+        meta["env_kwargs"]["base_yaws"] = list(env.base_yaws)
+    return meta
 
 
 def _robosuite_version():

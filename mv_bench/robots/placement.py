@@ -214,3 +214,54 @@ def optical_axis_miss(T_WB, T_BC, centre, distance):
     along = float(offset @ axis)
     miss = float(np.linalg.norm(offset - along * axis))
     return miss, along - float(distance)
+
+
+def sample_base_pose_from_yaws(
+    T_BC,
+    centre,
+    distance,
+    rng,
+    yaws,
+    nominal_yaw=0.0,
+    pos_noise=SEED_POS_NOISE,
+    yaw_noise=SEED_YAW_NOISE,
+):
+    """Sample a base pose at one of a discrete set of yaw offsets, then perturb it.
+
+    The training-view sets of held-out-view studies (``MVEnv(base_yaws=...)``). Draw
+    order from ``rng``:
+
+    1. ``k = rng.integers(len(yaws))``: which member, uniformly (a member listed twice
+       is drawn twice as often);
+    2. then exactly :func:`sample_base_pose` with ``fixed_yaw=yaws[k]``: the arc solve,
+       one ``rng.uniform`` call for the x, y, z noise, one for the yaw noise.
+
+    So a pose consumes one integer and four uniform values, whatever the noise.
+
+    Args:
+        yaws: non-empty sequence of finite b_phi values, radians relative to ``nominal_yaw``.
+        The other arguments are :func:`sample_base_pose`'s.
+
+    Returns:
+        :class:`BasePose` of B in W.
+    """
+    yaws = check_yaw_set(yaws)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    b_phi = yaws[int(rng.integers(len(yaws)))]
+    return sample_base_pose(T_BC, centre, distance, rng, yaw_bounds=(b_phi, b_phi), nominal_yaw=nominal_yaw,
+                            pos_noise=pos_noise, yaw_noise=yaw_noise, fixed_yaw=b_phi)
+
+
+def check_yaw_set(yaws) -> tuple:
+    """``yaws`` as a tuple of floats; ValueError unless it is a non-empty sequence of
+    finite numbers (radians)."""
+    if isinstance(yaws, (str, bytes)) or not hasattr(yaws, "__len__") or len(yaws) == 0:
+        raise ValueError(f"base yaws must be a non-empty sequence of yaw offsets (radians), got {yaws!r}")
+    try:
+        out = tuple(float(y) for y in yaws)
+    except (TypeError, ValueError):
+        raise ValueError(f"base yaws must be numbers (radians), got {yaws!r}") from None
+    if not all(np.isfinite(out)):
+        raise ValueError(f"base yaws must be finite, got {yaws!r}")
+    return out

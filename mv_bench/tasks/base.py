@@ -10,6 +10,10 @@ does the rest. The two views of a task differ only in the base pose distribution
   uniform noise (``mv_bench.robots.placement``).
 * ``base_yaw_range=(lo, hi)`` overrides the yaw bounds (out-of-distribution sweeps); the
   noise stays that of the view.
+* ``base_yaws=(y1, y2, ...)`` instead draws the yaw offset from a discrete set, uniformly
+  over its entries, then adds the view's noise (held-out-view studies train on such sets,
+  with ``view="multiview"``); see ``placement.sample_base_pose_from_yaws`` for the draw
+  order. It excludes ``base_yaw_range``. The spaces are those of every other variant.
 
 Observations a policy may use (identical keys and shapes in both views):
   ``basecam_image``  uint8 (48, 64, 3), row 0 at the top;
@@ -45,7 +49,8 @@ from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
-from mv_bench.robots.placement import FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, sample_base_pose
+from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, check_yaw_set, sample_base_pose,
+                                       sample_base_pose_from_yaws)
 
 VIEWS = ("fixed", "multiview")
 #: the observations a policy may use (the paper's inputs, listed in the module docstring;
@@ -83,6 +88,9 @@ class MVEnv(ManipulationEnv):
         view: ``"fixed"`` or ``"multiview"``.
         base_yaw_range: optional (lo, hi) yaw offset bounds in radians, relative to the
             task's nominal base yaw, overriding the view's.
+        base_yaws: optional sequence of yaw offsets in radians, relative to the nominal
+            yaw: each reset draws one (uniformly over the entries), then adds the view's
+            noise. Not with ``base_yaw_range`` (ValueError).
         controller_configs: robosuite composite controller config; default: the task's.
         horizon: episode length in control steps; default: the task's.
         control_freq: Hz; 10 as in the paper.
@@ -126,6 +134,7 @@ class MVEnv(ManipulationEnv):
         view="fixed",
         base_yaw_range=None,
         controller_configs=None,
+        base_yaws=None,
         horizon=None,
         control_freq=10,
         use_camera_obs=False,
@@ -153,6 +162,12 @@ class MVEnv(ManipulationEnv):
                 raise ValueError(f"base_yaw_range must be (lo, hi) with lo <= hi, got {base_yaw_range!r}")
             base_yaw_range = (lo, hi)
         self.base_yaw_range = base_yaw_range
+        if base_yaws is not None:
+            if base_yaw_range is not None:
+                raise ValueError("base_yaws and base_yaw_range exclude each other: give a discrete set of yaws "
+                                 "or a range, not both")
+            base_yaws = check_yaw_set(base_yaws)
+        self.base_yaws = base_yaws
         self.reward_scale = reward_scale
         self.reward_shaping = reward_shaping
         self.use_object_obs = use_object_obs
@@ -210,6 +225,15 @@ class MVEnv(ManipulationEnv):
         )
 
     def _sample_base_pose(self) -> BasePose:
+        yaws = getattr(self, "base_yaws", None)
+        if yaws is not None:
+            if self.base_yaw_range is not None:
+                raise ValueError("base_yaws and base_yaw_range exclude each other: set one of them to None")
+            # the view's noise, as with base_yaw_range
+            noise = ({k: v for k, v in FIXED_VIEW.items() if k != "yaw_bounds"} if self.view == "fixed"
+                     else {"pos_noise": mv_panda.BASE_POS_NOISE})
+            return sample_base_pose_from_yaws(self.T_BC, self.workspace_centre, self.camera_distance, self.rng, yaws,
+                                              nominal_yaw=self.nominal_base_yaw, **noise)
         if self.view == "fixed" and self.base_yaw_range is None:
             params = dict(FIXED_VIEW)
         else:
