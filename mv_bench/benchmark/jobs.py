@@ -81,10 +81,16 @@ def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     if os.path.exists(out):  # a finished dataset whose record was not written: redo it from scratch
         os.remove(out)
     noise = DARTNoise(p["dart_sigma"]) if p["dart_sigma"] else None
-    report = collect(job.task, p["view"], p["episodes"], out, seed=p["seed"], workers=p["workers"], noise=noise,
-                     resume=resume, counts=p["counts"], progress=progress)
-    return {"view": p["view"], "dataset": os.path.abspath(out), "demos": report.demos, "attempts": report.attempts,
-            "failures": report.failures, "steps": report.steps}
+    # a view set (suite key view_sets) is collected in its env view with its base yaws
+    base_yaws = p.get("base_yaws")
+    env_kwargs = None if base_yaws is None else {"base_yaws": tuple(base_yaws)}
+    report = collect(job.task, p.get("env_view", p["view"]), p["episodes"], out, seed=p["seed"], workers=p["workers"],
+                     noise=noise, resume=resume, counts=p["counts"], progress=progress, env_kwargs=env_kwargs)
+    fields = {"view": p["view"], "dataset": os.path.abspath(out), "demos": report.demos, "attempts": report.attempts,
+              "failures": report.failures, "steps": report.steps}
+    if base_yaws is not None:
+        fields["base_yaws"] = list(base_yaws)
+    return fields
 
 
 def train_device(job: Job) -> str:
@@ -179,6 +185,8 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
         raise FileNotFoundError(f"checkpoint {checkpoint} does not exist (its train job has not run)")
     fields = {k: p[k] for k in ("policy", "train_view", "train_yaw_range", "demos", "seed", "eval_view", "yaw_range",
                                 "env_seed")}
+    if "train_yaws" in p:  # a view set's policy
+        fields["train_yaws"] = p["train_yaws"]
     fields["policy_source"] = os.path.abspath(checkpoint)
     fields.update(evaluate_condition(lambda: CheckpointPolicy(checkpoint, device="cpu"), job.task, p["eval_view"],
                                      p["yaw_range"], p["episodes"], p["env_seed"], p["workers"], p["lanes"],

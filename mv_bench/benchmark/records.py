@@ -23,8 +23,10 @@ Common fields::
     policy        the policy's name: "bc_<train view>" for a suite's BC policies, or the
                   name given to ``mv-bench eval``
     policy_source the checkpoint path, or "module:function"
-    train_view    "multiview" | "fixed" | null (an outside policy)
-    train_yaw_range  [lo, hi] radians of the training base yaws ([0, 0] for fixed), or null
+    train_view    "multiview" | "fixed" | a view set's name | null (an outside policy)
+    train_yaw_range  [lo, hi] radians of the training base yaws ([0, 0] for fixed; a view
+                  set's smallest and largest yaw), or null
+    train_yaws    only for a view set's policy: its training yaw offsets [radians]
     demos         training demo count, or null
     seed          training seed, or null
     eval_view     "multiview" | "fixed"
@@ -46,7 +48,7 @@ Common fields::
 ``train`` records: ``train_view``, ``demos``, ``seed``, ``checkpoint``, ``epochs``,
 ``best_epochs``, ``valid_loss``, ``members``, ``device`` (where it trained: ``"cpu"`` or
 ``"cuda (<GPU name>)"``). ``collect`` records: ``view``, ``dataset``,
-``demos``, ``attempts``, ``failures``.
+``demos``, ``attempts``, ``failures`` (and ``base_yaws`` for a view set).
 """
 from __future__ import annotations
 

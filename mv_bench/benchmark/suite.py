@@ -8,6 +8,12 @@ A suite file (``configs/suites/quick.json``) names only what differs from
     tasks         short task names ("door", ...)
     views         the views datasets are collected and policies trained in; every policy
                   is evaluated in every view of this list (pi_m / pi_f in T_m / T_f)
+    view_sets     {name: [yaw, ...]}: training-view sets (held-out-view studies; default
+                  none). Each is collected in the multiview task with ``base_yaws`` = its
+                  yaw offsets (radians; one drawn per episode, then the multiview noise)
+                  and trains its own policies, ``bc_<name>``, which are evaluated like the
+                  others in every view of ``views`` and, at ``ood.demos``, in every yaw
+                  range of the OOD sweep (whatever ``ood.train_views`` says)
     demo_counts   training set sizes (demos); a dataset holds max(demo_counts) demos
     seeds         training seeds (each fixes shuffles and initialisation)
     collect       {seed, dart_sigma, workers}: expert collection (mv_bench.data.collect)
@@ -35,7 +41,9 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 import os
+import re
 
 from mv_bench.benchmark.evaluate import LANES
 from mv_bench.benchmark.records import KINDS
@@ -47,6 +55,7 @@ DEFAULTS = {
     "description": "",
     "tasks": ["door"],
     "views": ["multiview", "fixed"],
+    "view_sets": {},
     "demo_counts": [200],
     "seeds": [1],
     "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
@@ -111,7 +120,7 @@ def _merge(defaults: dict, given: dict, where: str = "") -> dict:
             if not isinstance(value, dict):
                 raise SuiteError("suite key 'ood' must be an object or null")
             out[key] = _merge(OOD_DEFAULTS, value, "ood")
-        elif isinstance(defaults[key], dict) and key != "overrides":
+        elif isinstance(defaults[key], dict) and key not in ("overrides", "view_sets"):
             if not isinstance(value, dict):
                 raise SuiteError(f"suite key {name!r} must be an object")
             out[key] = _merge(defaults[key], value, name)
@@ -169,6 +178,7 @@ def load_suite(path: str, overrides=()) -> Suite:
     for view in spec["views"]:
         if view not in VIEWS:
             raise SuiteError(f"{path}: unknown view {view!r} (views: {', '.join(VIEWS)})")
+    _check_view_sets(path, spec["view_sets"], VIEWS)
     _positive_ints(path, "demo_counts", spec["demo_counts"])
     _positive_ints(path, "eval.episodes", [spec["eval"]["episodes"]])
     if not spec["seeds"] or not all(isinstance(s, int) for s in spec["seeds"]):
@@ -195,6 +205,22 @@ def load_suite(path: str, overrides=()) -> Suite:
     return suite
 
 
+#: a view set's name: it becomes part of job ids, file names and the policy name bc_<name>
+VIEW_SET_NAME = re.compile(r"[a-z][a-z0-9_]*")
+
+
+def _check_view_sets(path, view_sets, views) -> None:
+    if not isinstance(view_sets, dict):
+        raise SuiteError(f"{path}: 'view_sets' must be an object {{name: [yaw, ...]}}")
+    for name, yaws in view_sets.items():
+        if not VIEW_SET_NAME.fullmatch(name) or name in views:
+            raise SuiteError(f"{path}: view set name {name!r} must be lower-case letters, digits and '_', "
+                             f"starting with a letter, and not a view ({', '.join(views)})")
+        if (not isinstance(yaws, list) or not yaws
+                or not all(isinstance(y, (int, float)) and not isinstance(y, bool) and math.isfinite(y) for y in yaws)):
+            raise SuiteError(f"{path}: view set {name!r} must be a non-empty list of yaw offsets (radians), got {yaws!r}")
+
+
 def _positive_ints(path, key, values) -> None:
     if not values or not all(isinstance(v, int) and v > 0 for v in values):
         raise SuiteError(f"{path}: {key!r} must hold positive integers")
@@ -206,7 +232,8 @@ def config_hash(obj) -> str:
 
 
 def policy_name(train_view: str) -> str:
-    """The name of a suite's BC policy trained in ``train_view``: ``"bc_multiview"``, ``"bc_fixed"``."""
+    """The name of a suite's BC policy trained in ``train_view``: ``"bc_multiview"``,
+    ``"bc_fixed"``, or ``"bc_<name>"`` for a view set."""
     return f"bc_{train_view}"
 
 
@@ -226,19 +253,31 @@ def train_yaw_range(task: str, view: str) -> list:
     return [float(b) for b in task_class(task).multiview_yaw_bounds]
 
 
+def training_views(spec: dict) -> list:
+    """(name, base yaws) of what a suite collects and trains in: each of its ``views``
+    with None, then each of its ``view_sets`` with its yaw offsets (floats, radians)."""
+    return [(view, None) for view in spec["views"]] + [
+        (name, [float(y) for y in yaws]) for name, yaws in spec.get("view_sets", {}).items()]
+
+
 def expand(suite: Suite) -> list:
-    """The suite's jobs in dependency order: collect per (task, view), train per (task,
-    view, demos, seed), eval per trained policy and evaluation condition."""
+    """The suite's jobs in dependency order: collect per (task, view or view set), train
+    per (task, view or view set, demos, seed), eval per trained policy and evaluation
+    condition. A view set's collect job names its env (``env_view`` "multiview",
+    ``base_yaws``); the jobs of ``views`` have neither, so their hashes are what they were
+    before view sets existed."""
     spec = suite.spec
     with open(suite.train_config_path()) as f:
         train_config = json.load(f)
     jobs = []
     for task in spec["tasks"]:
-        for view in spec["views"]:
+        for view, yaws in training_views(spec):
             collect = spec["collect"]
             episodes = max(spec["demo_counts"])
             params = {"view": view, "episodes": episodes, "counts": sorted(set(spec["demo_counts"])),
                       "seed": collect["seed"], "dart_sigma": collect["dart_sigma"], "workers": collect["workers"]}
+            if yaws is not None:
+                params.update(env_view="multiview", base_yaws=yaws)
             cjob = Job(id=f"collect/{task}/{view}", kind="collect", task=task, params=params, deps=[],
                        cpus=max(1, collect["workers"]))
             cjob.config_hash = config_hash({"kind": "collect", "task": task, **{k: v for k, v in params.items() if k != "workers"}})
@@ -254,15 +293,15 @@ def expand(suite: Suite) -> list:
                     tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
                                               **{k: v for k, v in tparams.items() if k != "config"}})
                     jobs.append(tjob)
-                    jobs += _eval_jobs(spec, task, view, demos, seed, tjob)
+                    jobs += _eval_jobs(spec, task, view, demos, seed, tjob, yaws)
     return jobs
 
 
-def _eval_jobs(spec, task, train_view, demos, seed, tjob) -> list:
+def _eval_jobs(spec, task, train_view, demos, seed, tjob, train_yaws=None) -> list:
     ev = spec["eval"]
     conditions = [(view, None) for view in spec["views"]]
     ood = spec["ood"]
-    if ood is not None and demos == ood["demos"] and train_view in ood["train_views"]:
+    if ood is not None and demos == ood["demos"] and (train_view in ood["train_views"] or train_yaws is not None):
         conditions += [("multiview", [float(lo), float(hi)]) for lo, hi in ood["yaw_ranges"]]
     jobs = []
     for eval_view, yaw_range in conditions:
@@ -273,6 +312,8 @@ def _eval_jobs(spec, task, train_view, demos, seed, tjob) -> list:
                   "workers": ev["workers"], "lanes": ev["lanes"], "videos": ev["videos"],
                   "policy": policy_name(train_view),
                   "train_yaw_range": train_yaw_range(task, train_view)}
+        if train_yaws is not None:  # a view set: its yaws, and their hull as the range
+            params.update(train_yaw_range=[min(train_yaws), max(train_yaws)], train_yaws=list(train_yaws))
         job = Job(id=f"eval/{task}/{train_view}/{demos}demos/seed{seed}/{name}", kind="eval", task=task,
                   params=params, deps=[tjob.id], cpus=max(1, ev["workers"]))
         job.config_hash = config_hash({"kind": "eval", "dep": tjob.config_hash,
@@ -286,5 +327,5 @@ def count_jobs(jobs) -> dict:
     return {kind: sum(j.kind == kind for j in jobs) for kind in KINDS}
 
 
-__all__ = ["DEFAULTS", "OOD_DEFAULTS", "SuiteError", "Job", "Suite", "load_suite", "parse_override", "expand", "count_jobs",
+__all__ = ["training_views", "VIEW_SET_NAME", "DEFAULTS", "OOD_DEFAULTS", "SuiteError", "Job", "Suite", "load_suite", "parse_override", "expand", "count_jobs",
            "config_hash", "policy_name", "condition_name", "train_yaw_range"]
