@@ -29,6 +29,10 @@ a rate of 0.3 is anything from 0.11 to 0.60), whatever the number of seeds. The
 view-robustness score of a policy is its OOD success averaged over the yaw ranges
 weighted by range width: per range the mean over seeds, then sum(width * mean) /
 sum(width), i.e. the area under the success-vs-yaw step curve over the total width.
+Beside it, each policy's interpolation and extrapolation scores: its OOD success between
+its training yaws and outside them, mean ± 2 SE over seeds (:mod:`mv_bench.benchmark.heldout`
+defines them); with view-set policies (held-out-view suites) a plot per task marks each
+policy's training yaws (:mod:`mv_bench.benchmark.heldout_plot`).
 
 Video paths in records are relative to the results folder; the page links them relative
 to ``--out``, so ``--out`` should be that folder (the default).
@@ -47,6 +51,7 @@ import numpy as np
 
 from mv_bench.benchmark import findings as _findings
 from mv_bench.benchmark import findings_render as _findings_render
+from mv_bench.benchmark import heldout as _heldout
 from mv_bench.benchmark.records import RecordError, load_records
 from mv_bench.benchmark.suite import policy_name
 
@@ -65,7 +70,7 @@ LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_vi
                       "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes",
                       "privileged")
 ROBUSTNESS_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "robustness", "ranges",
-                     "width_rad", "yaw_lo", "yaw_hi", "seeds", "episodes")
+                     "width_rad", "yaw_lo", "yaw_hi", "seeds", "episodes", "training_yaws") + _heldout.SCORE_FIELDS
 TRAINING_FIELDS = ("suite", "task", "policy", "label", "train_view", "demos", "seed", "members", "epochs",
                    "best_epochs", "stopped_early", "valid_loss", "device", "wall_time_s")
 _EVAL_FIELDS = {"suite": str, "task": str, "policy": str, "eval_view": str, "episodes": int, "successes": int}
@@ -164,8 +169,9 @@ def leaderboard(records: list) -> list:
 def ood_curves(records: list) -> dict:
     """The OOD sweep (eval records with a ``yaw_range``) per (suite, task, policy,
     train_view, demos): a dict with ``points`` (sorted by range: lo, hi, mean over seeds,
-    2σ or None, seeds, episodes) and ``train_yaw_ranges`` (the distinct training ranges
-    the records name)."""
+    2σ or None, seeds, episodes, ``by_seed`` {seed: rate}), ``train_yaw_ranges`` (the
+    distinct training ranges the records name) and ``train_yaws`` (the distinct training
+    yaw sets of view-set records; empty for the others)."""
     by_range = {}
     for r in records:
         if r.get("yaw_range") is not None:
@@ -176,19 +182,24 @@ def ood_curves(records: list) -> dict:
         points = []
         for (lo, hi), group in sorted(ranges.items()):
             rates, episodes, _ = _seed_rates(group)
+            by_seed = {seed: _seed_rates([r for r in group if r.get("seed") == seed])[0][0]
+                       for seed in {r.get("seed") for r in group}}
             points.append({"lo": lo, "hi": hi, "mean": float(np.mean(rates)), "band": _band(rates),
-                           "seeds": len(rates), "episodes": episodes})
+                           "seeds": len(rates), "episodes": episodes, "by_seed": by_seed})
         train = sorted({tuple(float(v) for v in r["train_yaw_range"])
                         for group in ranges.values() for r in group if r.get("train_yaw_range") is not None})
+        yaw_sets = sorted({tuple(float(v) for v in r["train_yaws"])
+                           for group in ranges.values() for r in group if r.get("train_yaws") is not None})
         seeds = {r.get("seed") for group in ranges.values() for r in group}
-        curves[key] = {"points": points, "train_yaw_ranges": train, "seeds": len(seeds)}
+        curves[key] = {"points": points, "train_yaw_ranges": train, "train_yaws": yaw_sets, "seeds": len(seeds)}
     return curves
 
 
 def robustness(curves: dict) -> list:
     """View-robustness rows (dicts with :data:`ROBUSTNESS_FIELDS`) from :func:`ood_curves`:
     the width-weighted mean of the per-range mean success (None when every range has zero
-    width), sorted like the leaderboard."""
+    width), the training yaws, and the interpolation and extrapolation scores
+    (:func:`mv_bench.benchmark.heldout.scores`), sorted like the leaderboard."""
     rows = []
     for (suite, task, policy, train_view, demos), curve in curves.items():
         points = curve["points"]
@@ -198,7 +209,8 @@ def robustness(curves: dict) -> list:
         rows.append({"suite": suite, "task": task, "policy": policy, "label": label(policy), "train_view": train_view,
                      "demos": demos, "robustness": score, "ranges": len(points), "width_rad": total,
                      "yaw_lo": min(p["lo"] for p in points), "yaw_hi": max(p["hi"] for p in points),
-                     "seeds": curve["seeds"], "episodes": sum(p["episodes"] for p in points)})
+                     "seeds": curve["seeds"], "episodes": sum(p["episodes"] for p in points),
+                     "training_yaws": _heldout.training_yaws_text(curve), **_heldout.scores(curve)})
     rows.sort(key=lambda w: (w["task"], _demos_order(w["demos"]), _policy_order(w["policy"]), w["suite"]))
     return rows
 
@@ -300,12 +312,15 @@ def provenance_line(prov: dict) -> str:
 
 LEADERBOARD_HEADER = ["Task", "Policy", "Demos", "Eval view", "Success", "±2σ", "95% CI", "Seeds", "Episodes"]
 ROBUSTNESS_HEADER = ["Task", "Policy", "Demos", "Robustness", "Ranges", "Yaw span (rad)", "Width (rad)", "Seeds",
-                     "Episodes"]
+                     "Episodes", "Interpolation ±2 SE", "Extrapolation ±2 SE"]
 LEADERBOARD_NOTE = ("Success: mean over seeds of each seed's success rate; ±2σ: twice the sample standard deviation "
                     "over seeds; 95% CI: the Wilson interval of the success rate of all the episodes, which is what "
                     "the episodes alone leave open.")
 ROBUSTNESS_NOTE = ("Out-of-distribution success in the multiview task over base-yaw ranges, weighted by range width "
                    "(per range the mean over seeds)")
+HELDOUT_NOTE = ("Interpolation / extrapolation: the same over the ranges whose midpoint lies between the policy's "
+                "smallest and largest training yaw / beyond them, per seed, then mean ± 2 SE over seeds (n/a: no such "
+                "range, e.g. π_f's interpolation; (k seeds): fewer than two seeds, no SE; see docs/benchmark.md).")
 
 
 def _plain(value):
@@ -321,11 +336,23 @@ def _leaderboard_cells(w, policy=label, view=lambda v: VIEW_NAMES.get(v, v), esc
             esc(_ci_text(w)), esc(w["seeds"]), esc(w["episodes"])]
 
 
+def _score_text(w, kind) -> str:
+    """An interpolation or extrapolation cell: ``0.53 ± 0.12``, ``0.53 (1 seed)`` without an
+    SE, ``n/a`` without a range of that kind."""
+    mean, band, seeds = w.get(kind), w.get(f"{kind}_2se"), w.get(f"{kind}_seeds", 0)
+    if mean is None:
+        return "n/a"
+    if band is None:
+        return f"{mean:.2f} ({seeds} seed{'s' if seeds != 1 else ''})"
+    return f"{mean:.2f} ± {band:.2f}"
+
+
 def _robustness_cells(w, policy=label, esc=_plain) -> list:
     """One robustness row's cells after :data:`ROBUSTNESS_HEADER` (see :func:`_leaderboard_cells`)."""
     return [esc(w["task"]), policy(w["policy"]), DASH if w["demos"] is None else esc(w["demos"]),
             _fmt(w["robustness"]), esc(w["ranges"]), f"[{w['yaw_lo']:+.2f}, {w['yaw_hi']:+.2f}]", _fmt(w["width_rad"]),
-            esc(w["seeds"]), esc(w["episodes"])]
+            esc(w["seeds"]), esc(w["episodes"]), esc(_score_text(w, _heldout.INTERPOLATION)),
+            esc(_score_text(w, _heldout.EXTRAPOLATION))]
 
 
 def markdown(rows: list, robust: list, prov: dict) -> str:
@@ -339,7 +366,7 @@ def markdown(rows: list, robust: list, prov: dict) -> str:
     if robust:
         table = [([w["suite"]] if suites else []) + _robustness_cells(w) for w in robust]
         out += ["", "## View robustness", "",
-                ROBUSTNESS_NOTE + ": the area under success vs yaw divided by the total width.", "",
+                ROBUSTNESS_NOTE + ": the area under success vs yaw divided by the total width. " + HELDOUT_NOTE, "",
                 _md_table(lead + ROBUSTNESS_HEADER, table)]
     return "\n".join(out) + "\n"
 
@@ -393,7 +420,8 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
     import matplotlib.pyplot as plt
 
     views = sorted({w["eval_view"] for w in rows + outside}, key=_view_order)
-    names = sorted({w["policy"] for w in outside})
+    # outside policies and BC policies other than π_m / π_f (view sets) share the other colours
+    names = sorted({w["policy"] for w in outside} | {w["policy"] for w in rows if w["policy"] not in _POLICY_COLOURS})
     fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views), 3.8), sharey=True, squeeze=False)
     demos = sorted({w["demos"] for w in rows})
     policies = sorted({w["policy"] for w in rows}, key=_policy_order)
@@ -402,7 +430,7 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
             sel = sorted((w for w in rows if w["policy"] == policy and w["eval_view"] == view),
                          key=lambda w: w["demos"])
             if sel:
-                colour = _POLICY_COLOURS.get(policy, "tab:gray")
+                colour = _POLICY_COLOURS.get(policy) or _outside_colour(policy, names)
                 one_seed = " (1 seed)" if all(w["seeds"] == 1 for w in sel) else ""
                 _series(ax, [w["demos"] for w in sel], [w["success_mean"] for w in sel],
                         [w["success_2sigma"] for w in sel], colour, "-",
@@ -454,7 +482,10 @@ def plot_ood(path: str, title: str, curves: list) -> None:
         whiskers = [means - np.clip(means - bands, 0, 1), np.clip(means + bands, 0, 1) - means]
         ax.errorbar(centres + shift, means, yerr=whiskers, fmt="o", color=colour, capsize=3, markersize=4,
                     label=_tex_label(policy) + (" (1 seed)" if curve["seeds"] == 1 else ""))
-        for lo, hi in curve["train_yaw_ranges"]:
+        for n, yaw in enumerate(y for yaws in curve.get("train_yaws", []) for y in yaws):  # a view set
+            ax.axvline(yaw, color=colour, linestyle=":", linewidth=1.2,
+                       label=f"{_tex_label(policy)} training yaws" if n == 0 else None)
+        for lo, hi in [] if curve.get("train_yaws") else curve["train_yaw_ranges"]:
             text = f"{_tex_label(policy)} training yaw" + ("" if lo == hi else "s")
             if lo == hi:
                 ax.axvline(lo, color=colour, linestyle="--", linewidth=1.2, label=text)
@@ -477,7 +508,9 @@ def make_plots(plot_dir: str, rows: list, curves: dict) -> list:
     """Write every plot into ``plot_dir``; returns [(path, caption)]. One success-vs-demos
     plot per (suite, task) with BC rows, one OOD plot per (suite, task, demos) with BC OOD
     curves (and one per task whose OOD curves are all outside policies). Outside policies
-    of a task (any suite) join that task's plots."""
+    of a task (any suite) join that task's plots. Where a (suite, task, demos) has view-set
+    policies (records with ``train_yaws``), also its held-out-view plot
+    (:func:`mv_bench.benchmark.heldout_plot.plot_heldout`)."""
     os.makedirs(plot_dir, exist_ok=True)
     out = []
     bc = [w for w in rows if w["demos"] is not None]
@@ -505,6 +538,16 @@ def make_plots(plot_dir: str, rows: list, curves: dict) -> list:
         what = f"{demos} demos" if demos is not None else "outside policies"
         plot_ood(path, f"{suite} · {task}: OOD success vs base yaw ({what}), mean over seeds ±2σ", series)
         out.append((path, f"{suite} · {task}: out-of-distribution success vs base yaw ({what})"))
+        bc_series = [(p, c) for s, p, c in series if s == suite and demos is not None]
+        if any(c.get("train_yaws") for _, c in bc_series):
+            from mv_bench.benchmark.heldout_plot import plot_heldout
+
+            path = os.path.join(plot_dir, f"{_slug(suite)}-{_slug(task)}-heldout-{tail}.png")
+            others = sorted({q for _, q, _ in series if q not in _POLICY_COLOURS})  # plot_ood's colours
+            plot_heldout(path, f"{suite} · {task}: held-out views ({what}), success vs base yaw, mean over seeds ±2σ",
+                         [(p, label(p), _POLICY_COLOURS.get(p) or _outside_colour(p, others), c) for p, c in bc_series])
+            out.append((path, f"{suite} · {task}: held-out views: success vs base yaw, each policy's training yaws "
+                              f"marked ({what})"))
     return out
 
 
@@ -702,7 +745,7 @@ def _robustness_html(robust: list, multi: bool) -> str:
     lead = ["Suite"] if multi else []
     body = [([_e(w["suite"])] if multi else []) + _robustness_cells(w, _policy_html, _e) for w in robust]
     k = len(lead)
-    return _html_table(lead + ROBUSTNESS_HEADER, body, numeric={k + 3, k + 4, k + 6, k + 7, k + 8})
+    return _html_table(lead + ROBUSTNESS_HEADER, body, numeric={k + 3, k + 4, k + 6, k + 7, k + 8, k + 9, k + 10})
 
 
 def _training_html(rows: list, multi: bool) -> str:
@@ -762,7 +805,7 @@ evaluated in the multiview / fixed-view task.</p>
 <a href="leaderboard.csv">leaderboard.csv</a>.</p>
 {_leaderboard_html(rows, multi)}
 <h2>View robustness</h2>
-<p class="note">{_e(ROBUSTNESS_NOTE)}. File: <a href="robustness.csv">robustness.csv</a>.</p>
+<p class="note">{_e(ROBUSTNESS_NOTE)}. {_e(HELDOUT_NOTE)} File: <a href="robustness.csv">robustness.csv</a>.</p>
 {_robustness_html(robust, multi)}
 <h2>Training</h2>
 <p class="note">One row per trained policy: epochs run, each member's best epoch (early stopping keeps its
