@@ -541,12 +541,14 @@ def add_table(arena: Arena, name: str, centre_xy, top_z: float, half_size_xy, rg
 def _fast_render_settings(task_model) -> None:
     """Rendering at 64x48 on a CPU rasteriser: no shadows, no multisampling, an offscreen
     buffer the size of the image (robosuite grows it on demand for larger renders), and a
-    near plane far enough for a precise depth buffer."""
+    near plane of 0.001 x the model's extent (about 1.3 cm in these scenes: the hand comes
+    within a few centimetres of the close base camera), still far enough for a precise
+    depth buffer."""
     visual = task_model.root.find("visual")
     for tag, attrs in (
         ("quality", {"shadowsize": "0", "offsamples": "0"}),
         ("global", {"offwidth": str(mv_panda.CAMERA_WIDTH), "offheight": str(mv_panda.CAMERA_HEIGHT)}),
-        ("map", {"znear": "0.01", "zfar": "10"}),
+        ("map", {"znear": "0.001", "zfar": "10"}),
     ):
         el = visual.find(tag)
         if el is None:
