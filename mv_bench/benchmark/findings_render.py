@@ -6,10 +6,8 @@ and formatted for Markdown or HTML.
 """
 from __future__ import annotations
 
-import html
-import re
-
 from mv_bench.benchmark import findings as FD
+from mv_bench.benchmark.markup import escape, html_table, md_cell, md_table
 
 TITLE = "Findings: does the paper's finding reproduce?"
 PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per seed", "Mean", "2 SE", "Mean ± 2 SE",
@@ -79,16 +77,6 @@ def summary_lines(model: list) -> list:
 # --------------------------------------------------------------------------- Markdown
 
 
-def _md_cell(text) -> str:
-    return re.sub(r"([\\|<>])", r"\\\1", str(text)).replace("\n", " ")
-
-
-def _md_table(header, rows) -> str:
-    out = ["| " + " | ".join(_md_cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    out += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
-    return "\n".join(out)
-
-
 _NO_SUITE = "No suite with records of BC policies (π_m, π_f): every finding has no data"
 
 
@@ -104,16 +92,16 @@ def markdown(model: list) -> str:
     out = [f"# {TITLE}", "", INTRO, ""]
     for sf in model:
         out += [f"## {_suite_heading(sf)}", "",
-                _md_table(["Finding", "Verdict"], [[f"{f.key}: {f.title}", f.verdict] for f in sf.findings]), ""]
+                md_table(["Finding", "Verdict"], [[f"{f.key}: {f.title}", f.verdict] for f in sf.findings]), ""]
         for f in sf.findings:
             out += [f"### {f.key}: {f.title}: **{f.verdict}**", "", f"Paper: {f.claim}.", ""]
             out += [f"- Rule ({kind.replace('_', ' ')}): {text}." for kind, text in rule_lines(f)]
             if len(f.parts) > 1:
                 out.append(f"- The finding: {FD.COMBINE_TEXT}.")
-            out += ["", _md_table(PART_HEADER, [part_cells(p) for p in f.parts]), ""]
+            out += ["", md_table(PART_HEADER, [part_cells(p) for p in f.parts]), ""]
             found = notes(f)
             if found:
-                out += ["Notes:", ""] + [f"- {label}: {_md_cell(n)}" for label, n in found] + [""]
+                out += ["Notes:", ""] + [f"- {label}: {md_cell(n)}" for label, n in found] + [""]
     return "\n".join(out).rstrip("\n") + "\n"
 
 
@@ -125,7 +113,7 @@ _SYMBOLS = (("π_m", "π<sub>m</sub>"), ("π_f", "π<sub>f</sub>"), ("T_m", "T<s
 
 def _h(text) -> str:
     """Escaped text with the paper's symbols subscripted."""
-    out = html.escape(str(text), quote=True)
+    out = escape(text)
     for plain, marked in _SYMBOLS:
         out = out.replace(plain, marked)
     return out
@@ -135,20 +123,13 @@ def verdict_html(verdict: str) -> str:
     return f'<span class="verdict v-{verdict.replace(" ", "-")}">{_h(verdict)}</span>'
 
 
-def _table(header, rows, numeric=()) -> str:
-    head = "".join(f"<th>{h}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f'<td class="num">{c}</td>' if i in numeric else f"<td>{c}</td>"
-                                    for i, c in enumerate(row)) + "</tr>" for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
 def section_html(model: list) -> str:
     """The body of the page's Findings section (after its ``<h2>``)."""
     out = [f'<p class="note">{_h(INTRO)} File: <a href="findings.md">findings.md</a>.</p>']
     for sf in model:
-        heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, lambda n: html.escape(n, quote=True))
+        heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, escape)
         out.append(f"<h3>{heading}</h3>")
-        out.append(_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict)]
+        out.append(html_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict)]
                                                    for f in sf.findings]))
         for f in sf.findings:
             rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
@@ -164,7 +145,7 @@ def section_html(model: list) -> str:
                          + "</ul>") if found else ""
             out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict)}</h4>'
                        f'<p class="note">Paper: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
-                       f"{_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
+                       f"{html_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
     return "\n".join(out)
 
 

@@ -41,17 +41,19 @@ from __future__ import annotations
 
 import csv
 import glob
-import html
 import os
 import re
 import sys
-import urllib.parse
 
 import numpy as np
 
 from mv_bench.benchmark import findings as _findings
 from mv_bench.benchmark import findings_render as _findings_render
 from mv_bench.benchmark import heldout as _heldout
+from mv_bench.benchmark.markup import escape as _e
+from mv_bench.benchmark.markup import href as _href
+from mv_bench.benchmark.markup import html_table as _html_table
+from mv_bench.benchmark.markup import md_table as _md_table
 from mv_bench.benchmark.records import RecordError, load_records
 from mv_bench.benchmark.suite import policy_name
 
@@ -287,17 +289,6 @@ def _band_text(band, seeds) -> str:
 
 def _ci_text(row) -> str:
     return f"{_fmt(row['success_ci95_lo'])}–{_fmt(row['success_ci95_hi'])}"
-
-
-def _md_cell(text) -> str:
-    """Text safe in a Markdown table cell: backslash-escaped ``\\ | < >``, one line."""
-    return re.sub(r"([\\|<>])", r"\\\1", str(text)).replace("\n", " ")
-
-
-def _md_table(header: list, rows: list) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def provenance_line(prov: dict) -> str:
@@ -566,24 +557,6 @@ figure{margin:1rem 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{
 details{margin:.6rem 0}summary{cursor:pointer;font-weight:600}code{background:#f1f3f5;padding:0 .2rem}
 """
 _CSS += _findings_render.CSS
-
-
-def _e(text) -> str:
-    return html.escape(str(text), quote=True)
-
-
-def _href(rel_path: str) -> str:
-    """An escaped, URL-quoted relative link (forward slashes)."""
-    return _e(urllib.parse.quote(rel_path.replace(os.sep, "/")))
-
-
-def _html_table(header: list, rows: list, numeric=()) -> str:
-    """A table; header and cells are HTML already (escape before); column indices in
-    ``numeric`` are right-aligned."""
-    head = "".join(f"<th>{h}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f'<td class="num">{c}</td>' if i in numeric else f"<td>{c}</td>"
-                                    for i, c in enumerate(row)) + "</tr>" for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def _policy_html(policy: str) -> str:
