@@ -231,7 +231,10 @@ def test_index_links_everything_relatively(made):
     for link in links:
         assert "://" not in link and not link.startswith(("/", "file:", "data:")), link
         assert os.path.exists(os.path.join(out, link)), link
-    assert "<td>pi_f &lt;x&gt;</td><td>4.25</td>" in page  # summary.md's table rendered, escaped
+    with open(os.path.join(out, "features", "door_ssam", "summary.md"), encoding="utf-8") as f:
+        summary = f.read()
+    assert f'<pre class="summary">{html.escape(summary.rstrip())}</pre>' in page  # summary.md as text, escaped
+    assert "| pi_f &lt;x&gt; | 4.25 |" in page and "<x>" not in page
     assert "ext&lt;b&gt;&amp;co" in page and OUTSIDE_NAME not in page
     assert "http:" not in page and "https:" not in page
 

@@ -15,8 +15,9 @@ Output, in ``--out``::
                           epochs, early stop, validation loss, device, wall time
     plots/*.png           per task: success vs demos (Fig. 6 style), OOD success vs yaw (Fig. 9)
     index.html            all of it on one page, with the rollout GIFs and any learned-feature
-                          analyses found in ``<out>/features/*/`` (features.png, summary.md,
-                          summary.json); every link is relative, so the folder can be copied
+                          analyses found in ``<out>/features/*/`` (features.png shown, summary.md
+                          as preformatted text, summary.json linked); every link is relative, so
+                          the folder can be copied
 
 Statistics. A *seed* is one trained policy (records with the same ``seed``; an outside
 policy's null seed counts as one). A seed's success rate is its successes over its
@@ -555,6 +556,7 @@ th{background:#f1f3f5}tr:nth-child(even) td{background:#fafafa}td.num{text-align
 figure{margin:1rem 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.85rem;color:#444}
 .gif{image-rendering:pixelated;width:128px;border:1px solid #ccc}.missing{color:#b00}
 details{margin:.6rem 0}summary{cursor:pointer;font-weight:600}code{background:#f1f3f5;padding:0 .2rem}
+pre.summary{white-space:pre-wrap;background:#f8f9fa;border:1px solid #ddd;padding:.5rem .7rem;font-size:.8rem}
 """
 _CSS += _findings_render.CSS
 
@@ -565,64 +567,6 @@ def _policy_html(policy: str) -> str:
 
 def _view_html(view: str) -> str:
     return _VIEW_HTML.get(view, _e(view))
-
-
-def _inline_md(text: str) -> str:
-    """Escape, then render `code` and **bold** spans."""
-    out = _e(text)
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
-    return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", out)
-
-
-def _md_row(line: str) -> list:
-    cells = re.split(r"(?<!\\)\|", line.strip().strip("|"))
-    return [c.strip().replace("\\|", "|") for c in cells]
-
-
-def markdown_to_html(text: str) -> str:
-    """A small Markdown subset to HTML, for the features' ``summary.md``: headings, pipe
-    tables, bullet lists and paragraphs; all text escaped."""
-    out, para, lines, i = [], [], text.splitlines(), 0
-
-    def flush():
-        if para:
-            out.append(f"<p>{_inline_md(' '.join(para))}</p>")
-            para.clear()
-
-    while i < len(lines):
-        line = lines[i].strip()
-        if (line.startswith("|") and i + 1 < len(lines)
-                and re.fullmatch(r"\|?\s*:?-+:?\s*(\|\s*:?-+:?\s*)*\|?", lines[i + 1].strip())):
-            flush()
-            header = [_inline_md(c) for c in _md_row(line)]
-            i += 2
-            body = []
-            while i < len(lines) and lines[i].strip().startswith("|"):
-                body.append([_inline_md(c) for c in _md_row(lines[i])])
-                i += 1
-            out.append(_html_table(header, body))
-            continue
-        heading = re.match(r"(#{1,6})\s+(.*)", line)
-        if heading:
-            flush()
-            level = min(len(heading.group(1)) + 2, 6)
-            out.append(f"<h{level}>{_inline_md(heading.group(2))}</h{level}>")
-        elif re.match(r"[-*]\s+", line):
-            flush()
-            items = []
-            while i < len(lines) and re.match(r"\s*[-*]\s+", lines[i]):
-                item = re.sub(r"^\s*[-*]\s+", "", lines[i])
-                items.append(f"<li>{_inline_md(item)}</li>")
-                i += 1
-            out.append("<ul>" + "".join(items) + "</ul>")
-            continue
-        elif line:
-            para.append(line)
-        else:
-            flush()
-        i += 1
-    flush()
-    return "\n".join(out)
 
 
 def _video_cell(kind: str, group: list, out_dir: str) -> str:
@@ -683,7 +627,8 @@ def _videos_html(records: list, out_dir: str) -> str:
 
 def _features_html(out_dir: str) -> str:
     """The learned-features section: each ``<out>/features/<name>/`` with its
-    ``summary.md`` rendered, ``features.png`` shown and ``summary.json`` linked."""
+    ``summary.md`` as preformatted text (Markdown reads as plain text; the page does not
+    parse it), ``features.png`` shown and ``summary.json`` linked."""
     folders = sorted(d for d in glob.glob(os.path.join(out_dir, "features", "*")) if os.path.isdir(d))
     if not folders:
         return '<p class="note">No feature analyses in <code>features/</code>.</p>'
@@ -695,7 +640,7 @@ def _features_html(out_dir: str) -> str:
         md = os.path.join(folder, "summary.md")
         if os.path.isfile(md):
             with open(md, encoding="utf-8", errors="replace") as f:
-                parts.append(markdown_to_html(f.read()))
+                parts.append(f'<pre class="summary">{_e(f.read().rstrip())}</pre>')
         if os.path.isfile(os.path.join(folder, "features.png")):
             src = _href(os.path.join(rel, "features.png"))
             parts.append(f'<figure><a href="{src}"><img src="{src}" alt="{_e(name)} features"></a></figure>')
