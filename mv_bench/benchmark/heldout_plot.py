@@ -1,6 +1,6 @@
 """The held-out-view plot: success against base yaw, one panel per policy, with the
 policy's training yaws marked (the statistics are :mod:`mv_bench.benchmark.heldout`'s;
-``mv_bench.benchmark.report.make_plots`` decides when to draw it)."""
+``mv_bench.benchmark.report_plots.make_plots`` decides when to draw it)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +10,7 @@ from mv_bench.benchmark import heldout
 
 def plot_heldout(path: str, title: str, entries: list) -> None:
     """Write the plot to ``path``. ``entries``: (policy, label, colour, curve) per policy,
-    in panel order, with ``curve`` from ``report.ood_curves``.
+    in panel order, with ``curve`` from ``report_model.ood_curves``.
 
     Each panel: the policy's mean success over seeds per yaw range (a segment over the
     range, ±2σ whiskers, as in the OOD plot), π_m's curve in grey behind the others for
