@@ -8,10 +8,10 @@ from scipy.spatial.transform import Rotation
 
 import mv_bench.tasks.pick_and_insert as pi
 from mv_bench.robots import camera as cam
-from mv_bench.robots.placement import BasePose
-from mv_bench.tasks import clearance
 from mv_bench.robots import mv_panda
 from mv_bench.tasks.pick_and_insert import MVPickAndInsert
+
+from geometry_helpers import fixture_clearance_over_the_arc, overlap_with_base_moved_forward
 
 ZERO = np.zeros(7)
 HAND_INERTIA = 0.01  # armature of the held peg's free joint (kg m^2 for rotation, kg for translation)
@@ -204,21 +204,16 @@ def test_builds_in_both_views_with_identical_specs():
 
 # --- scene geometry -----------------------------------------------------------------------------
 def test_fixtures_clear_of_the_base_and_its_camera_mount(env):
-    """The table (top and legs) and the insertion fixture stay clear, in 3D, of every box of the base (chassis, column, the
-    camera's mast, boom and housing) at yaw offsets from -0.8 to 0.4 rad, at each corner of
-    the view noise."""
-    gap = clearance.min_clearance_to_base(env, ("table", "insert_"), lambda _: None, [None], [*np.linspace(-0.8, 0.4, 13)])
+    """The table (top and legs) and the insertion fixture stay clear, in 3D, of the base and
+    its camera mount over the arc."""
+    gap = fixture_clearance_over_the_arc(env, ("table", "insert_"))
     # closest: a table leg and the chassis, 3 mm apart at -0.8 rad with the noise (both visual)
     assert gap > 0.0, gap
 
 
 def test_clearance_check_detects_overlap(env):
     """The check above is live: the base 30 cm nearer the table overlaps it."""
-    bp = env.base_pose_for_yaw(0.0)
-    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.30, bp.y, 0.0, bp.yaw)))
-    fixtures = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("table", "insert_")))
-    assert clearance.separation(fixtures, feet).min() < 0
+    assert overlap_with_base_moved_forward(env, ("table", "insert_")) < 0
 
 
 @pytest.mark.parametrize("yaw", [-0.8, 0.0, 0.4])

@@ -5,12 +5,11 @@ import pytest
 import robosuite
 from robosuite.utils.transform_utils import quat2mat
 
-from mv_bench.robots.placement import SEED_YAW_NOISE, STACK_YAW_BOUNDS, BasePose
-from mv_bench.tasks import clearance
+from mv_bench.robots.placement import SEED_YAW_NOISE, STACK_YAW_BOUNDS
 from mv_bench.tasks import lift as L
 from mv_bench.tasks.stack import MVStack
 
-from geometry_helpers import rot_z, to_base
+from geometry_helpers import fixture_clearance_over_the_arc, overlap_with_base_moved_forward, rot_z, to_base
 
 EXTREME_YAWS = (-0.8, 0.4)
 H = L.BLOCK_HALF
@@ -130,20 +129,14 @@ def test_multiview_base_yaw_within_stack_bounds(env):
 
 # --- scene geometry -----------------------------------------------------------------------------
 def test_table_clear_of_the_base_and_its_camera_mount(env):
-    """The table (top and legs) stay clear, in 3D, of every box of the base (chassis, column, the
-    camera's mast, boom and housing) at yaw offsets from -0.8 to 0.4 rad, at each corner of
-    the view noise."""
-    gap = clearance.min_clearance_to_base(env, ("table",), lambda _: None, [None], [*np.linspace(-0.8, 0.4, 13)])
+    """The table (top and legs) stays clear, in 3D, of the base and its camera mount over the arc."""
+    gap = fixture_clearance_over_the_arc(env, ("table",))
     assert gap > 0.01, gap
 
 
 def test_clearance_check_detects_overlap(env):
     """The check above is live: the base 30 cm nearer the table overlaps it."""
-    bp = env.base_pose_for_yaw(0.0)
-    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.30, bp.y, 0.0, bp.yaw)))
-    fixtures = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("table",)))
-    assert clearance.separation(fixtures, feet).min() < 0
+    assert overlap_with_base_moved_forward(env, ("table",)) < 0
 
 
 @pytest.mark.parametrize("yaw", EXTREME_YAWS)
