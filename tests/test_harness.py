@@ -32,6 +32,28 @@ def snapshot(runs):
     return out
 
 
+def group_alive(pgid: int) -> bool:
+    """Whether a process of process group ``pgid`` still runs (zombies do not count)."""
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:  # it exited while we looked
+            continue
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            return True
+    return False
+
+
+def wait_until(condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     """The smoke suite, killed (SIGKILL to the runner's process group) once its first
@@ -54,7 +76,8 @@ def smoke_run(tmp_path_factory):
     assert proc.poll() is None, "the run ended before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(1.0)  # the job processes die with the runner (PR_SET_PDEATHSIG)
+    # the job processes share the runner's process group and die with it (PR_SET_PDEATHSIG)
+    wait_until(lambda: not group_alive(proc.pid), timeout=60, what="the killed run's job processes to exit")
     before = snapshot(os.path.join(results, "runs"))
     stale = [os.path.exists(path) for path in locks]
     again = mv_bench("run", *args)
@@ -75,7 +98,7 @@ def test_a_second_run_is_refused_while_the_first_runs_and_takes_over_once_it_is_
 def test_killed_run_resumes_without_redoing_finished_jobs(smoke_run):
     before = smoke_run["before"]
     assert 3 <= len(before) < SMOKE_JOBS  # the two datasets and a policy were done, not everything
-    assert not any(os.path.basename(p).startswith(".tmp-") for p in before)  # no half-written record
+    assert not any(p.endswith(".tmp") for p in before)  # no half-written record
     # a second run without --resume refuses to mix with the first
     assert smoke_run["again"].returncode == 2
     assert "pass --resume" in smoke_run["again"].stderr and len(smoke_run["again"].stderr.strip().splitlines()) == 1

@@ -58,7 +58,8 @@ import json
 import os
 import platform
 import subprocess
-import tempfile
+
+from mv_bench.io import write_json
 
 SCHEMA = "mv_bench.run_record/1"
 KINDS = ("collect", "train", "eval")
@@ -169,19 +170,8 @@ def record_path(runs_dir: str, suite: str, job: str) -> str:
 
 def write_record(path: str, record: dict) -> None:
     """Write ``record`` to ``path`` atomically (never a half-written file)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_json(path, record)
 
 
 def read_record(path: str) -> dict:
@@ -202,7 +192,7 @@ def load_records(runs_dir: str, kind: str | None = None, suite: str | None = Non
     :class:`RecordError`."""
     records = []
     for path in sorted(glob.glob(os.path.join(runs_dir, "**", "*.json"), recursive=True)):
-        if os.path.basename(path).startswith(".tmp-"):
+        if os.path.basename(path).startswith(".tmp-"):  # a temporary file of an older mv_bench
             continue
         record = read_record(path)
         if (kind is None or record["kind"] == kind) and (suite is None or record["suite"] == suite):

@@ -36,6 +36,8 @@ import shutil
 import h5py
 import numpy as np
 
+from mv_bench.io import atomic_path, write_json
+
 #: the default demo counts for filter keys: 25, 50, ..., 200 (the paper's grid)
 DEMO_COUNTS = tuple(range(25, 201, 25))
 
@@ -135,7 +137,7 @@ class DatasetWriter:
         else:
             try:
                 os.makedirs(self.parts)
-                atomic_write_text(meta_path, json.dumps(_jsonable(meta), indent=1))
+                write_json(meta_path, _jsonable(meta))
             except OSError as err:
                 folder = os.path.dirname(os.path.abspath(out))
                 raise DatasetError(f"{out}: cannot write in {folder} ({err.strerror or err})") from None
@@ -160,11 +162,9 @@ class DatasetWriter:
     def add(self, attempt: int, episode: dict) -> None:
         """Write one successful episode (``mv_bench.experts.run_episode``'s record),
         identified by its attempt index."""
-        path = os.path.join(self.parts, f"demo_{attempt:07d}.hdf5")
-        tmp = path + ".tmp"
-        with h5py.File(tmp, "w") as f:
-            _write_demo(f.create_group("demo"), episode)
-        os.replace(tmp, path)
+        with atomic_path(os.path.join(self.parts, f"demo_{attempt:07d}.hdf5")) as tmp:
+            with h5py.File(tmp, "w") as f:
+                _write_demo(f.create_group("demo"), episode)
 
     def finalize(self, seed: int, counts=DEMO_COUNTS, extra_attrs=None) -> int:
         """Merge the parts into ``out`` (atomically), with filter keys; remove the parts.
@@ -172,25 +172,24 @@ class DatasetWriter:
         parts = sorted(glob.glob(os.path.join(self.parts, "demo_*.hdf5")))
         if not parts:
             raise DatasetError(f"no demos in {self.parts}")
-        tmp = self.out + ".tmp"
-        if self.append:
-            shutil.copyfile(self.out, tmp)
-        with h5py.File(tmp, "a" if self.append else "w") as f:
-            data = f.require_group("data")
-            first = len([k for k in data.keys() if k.startswith("demo_")])
-            for i, part in enumerate(parts):
-                with h5py.File(part, "r") as p:
-                    p.copy("demo", data, name=f"demo_{first + i}")
-            names = [f"demo_{i}" for i in range(first + len(parts))]
-            data.attrs["total"] = sum(int(data[name].attrs["num_samples"]) for name in names)
-            data.attrs["env_args"] = json.dumps({k: v for k, v in self.meta.items() if k != "camera"})
-            data.attrs["mv_bench"] = json.dumps(dict(camera=self.meta["camera"], seed=seed, **(extra_attrs or {})))
-            if "mask" in f:
-                del f["mask"]
-            mask = f.create_group("mask")
-            for key, demos in filter_keys(names, list(counts) + [len(names)], seed).items():
-                mask.create_dataset(key, data=np.array(demos, dtype="S"))
-        os.replace(tmp, self.out)
+        with atomic_path(self.out) as tmp:
+            if self.append:
+                shutil.copyfile(self.out, tmp)
+            with h5py.File(tmp, "a" if self.append else "w") as f:
+                data = f.require_group("data")
+                first = len([k for k in data.keys() if k.startswith("demo_")])
+                for i, part in enumerate(parts):
+                    with h5py.File(part, "r") as p:
+                        p.copy("demo", data, name=f"demo_{first + i}")
+                names = [f"demo_{i}" for i in range(first + len(parts))]
+                data.attrs["total"] = sum(int(data[name].attrs["num_samples"]) for name in names)
+                data.attrs["env_args"] = json.dumps({k: v for k, v in self.meta.items() if k != "camera"})
+                data.attrs["mv_bench"] = json.dumps(dict(camera=self.meta["camera"], seed=seed, **(extra_attrs or {})))
+                if "mask" in f:
+                    del f["mask"]
+                mask = f.create_group("mask")
+                for key, demos in filter_keys(names, list(counts) + [len(names)], seed).items():
+                    mask.create_dataset(key, data=np.array(demos, dtype="S"))
         shutil.rmtree(self.parts)
         return len(names)
 
@@ -216,11 +215,3 @@ def _write_demo(group, episode: dict) -> None:
             # images (T, H, W, C) compress well with lzf, one chunk per step
             kwargs = {"compression": "lzf", "chunks": (1,) + stacked.shape[1:]} if stacked.ndim == 4 else {}
             obs_group.create_dataset(key, data=stacked, **kwargs)
-
-
-def atomic_write_text(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename: never half a file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
