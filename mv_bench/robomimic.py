@@ -1,8 +1,10 @@
 """Run one of robomimic's own scripts on this stack: ``python -m mv_bench.robomimic SCRIPT [ARGS]``.
 
 The launcher imports :mod:`mv_bench` (registering its robots and tasks with robosuite),
-applies :func:`mv_bench.compat.robomimic.apply`, and runs ``robomimic.scripts.SCRIPT``
-unchanged as ``__main__`` with ``sys.argv`` set to ``[SCRIPT, *ARGS]``.
+applies :func:`mv_bench.compat.apply` (robomimic's fixes, mv_bench's models), and runs
+``robomimic.scripts.SCRIPT`` unchanged as ``__main__`` with ``sys.argv`` set to
+``[SCRIPT, *ARGS]`` (``train`` through :func:`mv_bench.compat.robomimic.run_train_script`,
+which notices when its training raised).
 
 Exit codes: 2 for an unknown SCRIPT or an input path (``--dataset``, ``--agent``,
 ``--config``) that does not exist, with a one-line message on stderr; 1 when ``train``
@@ -44,16 +46,15 @@ def main(argv=None):
         return 2
 
     import mv_bench  # noqa: F401  (registers mv_bench robots and tasks with robosuite)
-    from mv_bench import training
-    from mv_bench.compat import robomimic as compat
+    from mv_bench import compat
+    from mv_bench.compat.robomimic import run_train_script
 
     compat.apply()
-    training.register()  # mv_bench's encoder for configs, the bc_ensemble algo, checkpoint loading
-    report = compat.TrainReport()
-    init_globals = {"print": report} if script == "train" else None
+    if script == "train":
+        return 1 if run_train_script(args) else 0
     sys.argv = [script, *args]
-    runpy.run_module("robomimic.scripts." + script, run_name="__main__", init_globals=init_globals, alter_sys=True)
-    return 1 if report.failed else 0
+    runpy.run_module("robomimic.scripts." + script, run_name="__main__", alter_sys=True)
+    return 0
 
 
 if __name__ == "__main__":

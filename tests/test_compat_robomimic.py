@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 import torch
 
+from mv_bench import compat as mv_compat
 from mv_bench.compat import robomimic as compat
 
-compat.apply()
+mv_compat.apply()
 
 import robomimic.utils.env_utils as EnvUtils  # noqa: E402  (needs the compat layer first)
 import robomimic.utils.file_utils as FileUtils  # noqa: E402
@@ -155,9 +156,9 @@ def train_config(tmp_path, name, low_dim_keys):
 
 
 def test_apply_is_idempotent_and_stubs_mujoco_py(lowdim_env):
-    reset_to = EnvRobosuite.reset_to
-    compat.apply()
-    assert EnvRobosuite.reset_to is reset_to
+    reset_to, factory = EnvRobosuite.reset_to, FileUtils.policy_from_checkpoint
+    mv_compat.apply()
+    assert EnvRobosuite.reset_to is reset_to and FileUtils.policy_from_checkpoint is factory
     assert not hasattr(reset_to.__wrapped__, "__wrapped__"), "patched twice"
     assert sys.modules["mujoco_py"].builder.MujocoException is mujoco.FatalError
     assert lowdim_env.rollout_exceptions is mujoco.FatalError
@@ -252,10 +253,28 @@ def test_checkpoint_with_numpy_stats_loads(tmp_path):
     torch.save({"model": {"w": torch.ones(2)}, "obs_normalization_stats": stats}, path)
     with pytest.raises(pickle.UnpicklingError):
         torch.load(path)  # torch's default (weights_only=True) refuses it
-    loaded = [FileUtils.load_dict_from_checkpoint(str(path)), FileUtils.maybe_dict_from_checkpoint(ckpt_path=str(path))]
+    loaded = [FileUtils.load_dict_from_checkpoint(str(path)), FileUtils.maybe_dict_from_checkpoint(ckpt_path=str(path)),
+              mv_compat.load_checkpoint(str(path))]
     for ckpt in loaded:
         np.testing.assert_array_equal(ckpt["obs_normalization_stats"]["robot0_eef_pos"]["mean"], np.arange(3.0))
         assert torch.equal(ckpt["model"]["w"], torch.ones(2))
+    with pytest.raises(pickle.UnpicklingError):
+        torch.load(path)  # loading through compat left torch's default as it was
+
+
+class Payload:
+    """An object whose unpickling would call ``os.system``: what no checkpoint may hold."""
+
+    def __reduce__(self):
+        return (os.system, ("true",))
+
+
+def test_checkpoint_loading_refuses_arbitrary_objects(tmp_path):
+    path = tmp_path / "evil.pth"
+    torch.save({"model": {}, "payload": Payload()}, path)
+    for load in (FileUtils.load_dict_from_checkpoint, mv_compat.load_checkpoint):
+        with pytest.raises(pickle.UnpicklingError):
+            load(str(path))
 
 
 # --- launcher ---------------------------------------------------------------------------

@@ -14,13 +14,9 @@ import numpy as np
 import pytest
 
 from demo_helpers import write_reach_dataset
-from mv_bench.compat import robomimic as compat
+from mv_bench import compat
 
-compat.apply()
-
-from mv_bench import training  # noqa: E402
-
-training.register()
+compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
 
 from mv_bench.benchmark.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate  # noqa: E402
 from mv_bench.data.collect import attempt_seeds  # noqa: E402

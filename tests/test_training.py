@@ -18,20 +18,19 @@ import pytest
 import torch
 
 from demo_helpers import write_reach_dataset
-from mv_bench.compat import robomimic as compat
+from mv_bench import compat
 
-compat.apply()
-
-from mv_bench import training  # noqa: E402
-
-training.register()
+compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
 
 import robomimic.utils.obs_utils as ObsUtils  # noqa: E402
-from robomimic.models.obs_nets import obs_encoder_factory  # noqa: E402  (after register: the wrapped one)
+from robomimic.models.obs_nets import obs_encoder_factory  # noqa: E402  (after apply: the wrapped one)
 from torch.func import vmap  # noqa: E402
 
 from mv_bench.training import encoder as E  # noqa: E402
 from mv_bench.training import ensemble as ENS  # noqa: E402
+from mv_bench.training import config as C  # noqa: E402
+from mv_bench.training import data as D  # noqa: E402
+from mv_bench.training import loop as L  # noqa: E402
 from mv_bench.training import train as T  # noqa: E402
 from mv_bench.training.policy import (  # noqa: E402
     CallablePolicy, CheckpointPolicy, as_policy, env_from_checkpoint, rollout)
@@ -76,7 +75,7 @@ def trained(door_dataset, tmp_path_factory):
 
 
 def quick_config(members=2):
-    config = T.load_config(QUICK, members)
+    config = C.load_config(QUICK, members)
     ObsUtils.initialize_obs_utils_with_config(config)
     return config
 
@@ -266,18 +265,18 @@ def test_seed_fixes_initialisation_shuffles_and_resampled_demos(door_dataset):
     assert any(not torch.equal(sa[k], sc[k]) for k in sa if sa[k].is_floating_point() and sa[k].numel() > 2)
     data = {"obs": {k: torch.zeros(100, 1) for k in SHAPES}, "actions": torch.zeros(100, 7)}
     mods = {k: "low_dim" for k in SHAPES}
-    idx_a = T.EnsembleTrainer(a, data, None, 10, seed=5, modalities=mods).epoch_indices()
-    idx_b = T.EnsembleTrainer(b, data, None, 10, seed=5, modalities=mods).epoch_indices()
-    idx_c = T.EnsembleTrainer(c, data, None, 10, seed=6, modalities=mods).epoch_indices()
+    idx_a = L.EnsembleTrainer(a, data, None, 10, seed=5, modalities=mods).epoch_indices()
+    idx_b = L.EnsembleTrainer(b, data, None, 10, seed=5, modalities=mods).epoch_indices()
+    idx_c = L.EnsembleTrainer(c, data, None, 10, seed=6, modalities=mods).epoch_indices()
     assert idx_a.shape == (10, 2, 10)
     assert torch.equal(idx_a, idx_b) and not torch.equal(idx_a, idx_c)
     assert not torch.equal(idx_a[:, 0], idx_a[:, 1])  # each member its own shuffle
     config = quick_config()
-    picks = [T.select_demos(door_dataset, config, 6, True, seed) for seed in range(4)]
-    assert picks[0] == T.select_demos(door_dataset, config, 6, True, 0)
+    picks = [D.select_demos(door_dataset, config, 6, True, seed) for seed in range(4)]
+    assert picks[0] == D.select_demos(door_dataset, config, 6, True, 0)
     assert len({tuple(sorted(p[0])) for p in picks}) > 1
     assert all(len(p[0]) + len(p[1]) == 6 and not set(p[0]) & set(p[1]) for p in picks)
-    train, valid, _ = T.select_demos(door_dataset, config, None, False, 123)  # the filter keys
+    train, valid, _ = D.select_demos(door_dataset, config, None, False, 123)  # the filter keys
     assert (len(train), len(valid)) == (8, 2)
 
 
@@ -313,13 +312,13 @@ def test_early_stopping_stops_patience_epochs_after_the_best_and_keeps_best_weig
     def validate(epoch):
         return {"member_losses": curves[:, epoch]}
 
-    result = T.fit(train_epoch, validate, T.BestWeights(model), max_epochs=200, patience=30, members=members)
+    result = L.fit(train_epoch, validate, L.BestWeights(model), max_epochs=200, patience=30, members=members)
     assert result["stopped_early"]
     assert result["epochs"] == max(best_epochs) + 30
     assert result["best_epochs"] == best_epochs
     torch.testing.assert_close(model.w[:, 0], torch.tensor(best_epochs, dtype=torch.float32))
     # the stopping rule on its own: a flat curve counts as no improvement
-    stop = T.EarlyStopping(patience=3)
+    stop = L.EarlyStopping(patience=3)
     for epoch, loss in enumerate([1.0, 0.5, 0.5, 0.5], start=1):
         stop.update(epoch, loss)
         assert not stop.done
@@ -329,7 +328,7 @@ def test_early_stopping_stops_patience_epochs_after_the_best_and_keeps_best_weig
 
 def test_max_epochs_bounds_training():
     model = Counter(1)
-    result = T.fit(lambda e: 0.0, lambda e: {"member_losses": np.array([1.0 / e])}, T.BestWeights(model),
+    result = L.fit(lambda e: 0.0, lambda e: {"member_losses": np.array([1.0 / e])}, L.BestWeights(model),
                    max_epochs=7, patience=30, members=1)
     assert result["epochs"] == 7 and not result["stopped_early"] and result["best_epochs"] == [7]
 
@@ -357,7 +356,7 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_
     quiet = lambda *a: None  # noqa: E731
 
     def run(out, **kw):
-        return T.train(T.load_config(str(config_path), 2), door_dataset, str(out), 0, device="cpu", **kw)
+        return T.train(C.load_config(str(config_path), 2), door_dataset, str(out), 0, device="cpu", **kw)
 
     full = run(tmp_path / "full", log=quiet)
 
@@ -385,7 +384,7 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_
     assert resumed["resumed_after_epoch"] == 2 and not (cut / "resume.pth").exists()
     for key in ("epochs", "best_epochs", "best_valid_losses", "valid_loss", "last_train_loss"):
         assert resumed[key] == full[key], key
-    a, b = (flat_tensors(torch.load(d / "model_best.pth", weights_only=False)["model"]) for d in (cut, tmp_path / "full"))
+    a, b = (flat_tensors(compat.load_checkpoint(str(d / "model_best.pth"))["model"]) for d in (cut, tmp_path / "full"))
     assert a and a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # bit for bit
     logs = [[json.loads(line) for line in open(d / "log.jsonl")] for d in (cut, tmp_path / "full")]
     assert [r["epoch"] for r in logs[0]] == [1, 2, 3, 4]
@@ -412,7 +411,7 @@ def test_quick_training_lowers_the_loss_and_records_the_run(trained):
         config = json.load(f)
     assert config["algo_name"] == "bc_ensemble" and config["algo"]["ensemble"] == {"n": 2, "batching": "auto"}
     assert config["observation"]["encoder"]["rgb"]["core_kwargs"]["backbone_kwargs"]["init"] == "orthogonal"
-    ckpt = torch.load(summary["checkpoint"], map_location="cpu", weights_only=False)
+    ckpt = compat.load_checkpoint(summary["checkpoint"], map_location="cpu")
     assert ckpt["algo_name"] == "bc_ensemble" and ckpt["env_metadata"]["env_name"] == "MVDoor"
     assert ckpt["mv_bench"]["best_epochs"] == summary["best_epochs"]
 
@@ -536,8 +535,8 @@ def test_a_dataset_that_is_not_hdf5_or_not_robomimic_is_a_one_line_error(tmp_pat
     assert "has no 'data' group" in err
     err = one_line_error(capsys, ["--config", QUICK, "--dataset", str(tmp_path / "none.hdf5")])
     assert "does not exist" in err
-    with pytest.raises(T.TrainError, match="not an HDF5 file"):  # the suites' train jobs call train() directly
-        T.train(T.load_config(QUICK, 1), str(notes), str(tmp_path / "o"), seed=0)
+    with pytest.raises(C.TrainError, match="not an HDF5 file"):  # the suites' train jobs call train() directly
+        T.train(C.load_config(QUICK, 1), str(notes), str(tmp_path / "o"), seed=0)
     assert not os.path.exists(tmp_path / "o")
 
 

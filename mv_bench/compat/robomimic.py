@@ -2,11 +2,12 @@
 
 robomimic 0.3.0 targets robosuite 1.4 and mujoco-py. Rather than fork it, :func:`apply`
 patches the few places that break on this stack. Each fix is one small function below,
-named after what it fixes; ``apply()`` runs them all once (it is idempotent).
+named after what it fixes; :func:`mv_bench.compat.apply` runs them all once.
 
 Importing this module imports nothing from robomimic; only ``apply()`` does.
 """
-import builtins
+import ast
+import contextlib
 import functools
 import importlib.util
 import os
@@ -16,17 +17,11 @@ from unittest import mock
 
 import numpy as np
 
-TRAIN_FAILURE_PREFIX = "run failed with error"
-"""How robomimic's ``scripts/train.py`` starts the message it prints instead of raising."""
-
-_applied = False
 
 
 def apply():
-    """Patch robomimic in this process (safe to call more than once)."""
-    global _applied
-    if _applied:
-        return
+    """Patch robomimic in this process. Once per process: :func:`mv_bench.compat.apply`
+    is the idempotent entry point."""
     stub_mujoco_py()
     from robomimic.envs.env_robosuite import EnvRobosuite
 
@@ -35,9 +30,8 @@ def apply():
     camera_obs_for_depth_policies()
     resync_controllers_on_reset_to(EnvRobosuite)
     python_bool_success(EnvRobosuite)
-    load_checkpoints_with_pickle()
+    load_checkpoints_with_numpy()
     keep_existing_experiment_dirs()
-    _applied = True
 
 
 def stub_mujoco_py():
@@ -212,21 +206,39 @@ def python_bool_success(EnvRobosuite):
     EnvRobosuite.is_success = is_success
 
 
-def load_checkpoints_with_pickle():
-    """Load robomimic checkpoints with ``torch.load(weights_only=False)``.
+def checkpoint_globals() -> list:
+    """What a checkpoint may hold beyond what torch's restricted unpickler allows: numpy
+    arrays and scalars (observation normalisation stats, numpy's random state in a
+    ``resume.pth``)."""
+    from numpy.core import multiarray
 
-    torch >= 2.6 defaults to ``weights_only=True``, which refuses the numpy arrays
-    robomimic stores in checkpoints (observation normalisation stats). Full unpickling can
-    run code from the file, so this trusts the checkpoint: only load checkpoints you or
-    your own training runs wrote. ``maybe_dict_from_checkpoint`` goes through this too.
-    """
+    dtypes = [getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")]
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes]
+
+
+def load_checkpoint(path: str, map_location=None) -> dict:
+    """``torch.load`` of a checkpoint written by mv_bench or robomimic.
+
+    torch >= 2.6 defaults to ``weights_only=True``, which refuses numpy arrays. Rather than
+    unpickling anything (a checkpoint can then run code), this keeps torch's restricted
+    unpickler and allows numpy's array and scalar types for this one load only
+    (``torch.serialization.safe_globals``): torch's default stays as it is for every other
+    ``torch.load`` in the process."""
+    import torch
+
+    with torch.serialization.safe_globals(checkpoint_globals()):
+        return torch.load(os.path.expanduser(path), map_location=map_location, weights_only=True)
+
+
+def load_checkpoints_with_numpy():
+    """Load robomimic checkpoints with :func:`load_checkpoint`, mapped to the CPU when CUDA
+    is unavailable (``maybe_dict_from_checkpoint`` goes through this too)."""
     import robomimic.utils.file_utils as FileUtils
     import torch
 
     def load_dict_from_checkpoint(ckpt_path):
         """Checkpoint dict at ``ckpt_path``, mapped to CPU when CUDA is unavailable."""
-        map_location = None if torch.cuda.is_available() else "cpu"
-        return torch.load(os.path.expanduser(ckpt_path), map_location=map_location, weights_only=False)
+        return load_checkpoint(ckpt_path, map_location=None if torch.cuda.is_available() else "cpu")
 
     FileUtils.load_dict_from_checkpoint = load_dict_from_checkpoint
 
@@ -250,19 +262,47 @@ def keep_existing_experiment_dirs():
     TrainUtils.input = input
 
 
-class TrainReport:
-    """``print`` for robomimic's ``train.py`` that notices a failed run.
+def run_train_script(args) -> bool:
+    """Run robomimic's ``scripts/train.py`` unchanged as ``__main__`` with command-line
+    arguments ``args``; return whether its training raised.
 
-    ``train.py``'s ``main`` catches every exception from training, prints a message that
-    starts with :data:`TRAIN_FAILURE_PREFIX` and returns normally, so the process exits 0.
-    The launcher installs an instance as the script's global ``print`` (runpy
-    ``init_globals``); it prints as usual and sets ``failed`` when that message passes.
-    """
+    The script's ``main`` catches every exception from ``train``, prints it and returns
+    normally, so neither its return value nor its exit status tells a failed run. Its
+    source is run in two parts: its definitions, then (with ``train`` wrapped to note an
+    exception and raise it on) its ``if __name__ == "__main__":`` block."""
+    import importlib.util
 
-    def __init__(self):
-        self.failed = False
+    spec = importlib.util.find_spec("robomimic.scripts.train")
+    tree = ast.parse(spec.loader.get_source(spec.name), spec.origin)
+    *definitions, main_block = tree.body
+    if not (isinstance(main_block, ast.If) and "__main__" in ast.unparse(main_block.test)):
+        raise RuntimeError(f"{spec.origin} does not end with its __main__ block: robomimic changed")
+    module = types.ModuleType("__main__")
+    module.__dict__.update(__file__=spec.origin, __package__=spec.parent, __builtins__=__builtins__)
+    raised = []
+    with _as_main(module, [spec.origin, *args]):
+        exec(compile(ast.Module(definitions, type_ignores=[]), spec.origin, "exec"), module.__dict__)
+        train = module.train
 
-    def __call__(self, *args, **kwargs):
-        if args and isinstance(args[0], str) and args[0].startswith(TRAIN_FAILURE_PREFIX):
-            self.failed = True
-        builtins.print(*args, **kwargs)
+        @functools.wraps(train)
+        def noting_train(*args, **kwargs):
+            try:
+                return train(*args, **kwargs)
+            except Exception:
+                raised.append(True)
+                raise
+
+        module.train = noting_train
+        exec(compile(ast.Module([main_block], type_ignores=[]), spec.origin, "exec"), module.__dict__)
+    return bool(raised)
+
+
+@contextlib.contextmanager
+def _as_main(module, argv):
+    """``module`` as ``sys.modules["__main__"]`` and ``argv`` as ``sys.argv`` (restored after)."""
+    saved = sys.modules.get("__main__"), sys.argv
+    sys.modules["__main__"], sys.argv = module, list(argv)
+    try:
+        yield
+    finally:
+        sys.modules["__main__"], sys.argv = saved

@@ -15,10 +15,8 @@ al. 2018)::
 
 The parts, and how robomimic 0.3.0 finds them by the names a config uses:
 
-* :class:`MVPaperConv` (``backbone_class``): the three convolutions. robomimic resolves
-  ``backbone_class`` with ``eval`` inside ``robomimic.models.obs_core``, so
-  :func:`register` puts the class into that module's namespace (and ``base_nets``'),
-  where stock ``VisualCore`` can use it too.
+* :class:`MVPaperConv` (``backbone_class``): the three convolutions, put where
+  robomimic's ``eval`` of ``backbone_class`` finds them (:mod:`mv_bench.compat.models`).
 * :class:`MVSpatialSoftArgmax` (``pool_class``): the expected (x, y) of each channel's
   softmax over the map; registered the same way.
 * :class:`MVRGBDCore` (``core_class``): backbone + pool + flatten, as one encoder core.
@@ -32,9 +30,9 @@ The parts, and how robomimic 0.3.0 finds them by the names a config uses:
 ``fuse_key="basecam_depth"`` and gets the 4-channel stack [R, G, B, D]; the depth key's
 own modality is configured with ``core_class: null`` and contributes no separate
 features. robomimic's ``ObservationEncoder`` encodes each key on its own, so
-:func:`register` wraps ``robomimic.models.obs_nets.obs_encoder_factory``: an encoder that
-holds an :class:`MVRGBDCore` becomes a :class:`FusedObservationEncoder`, which does the
-concatenation and skips the fused-away key. Encoders without our core are untouched.
+:mod:`mv_bench.compat.models` makes an encoder that holds an :class:`MVRGBDCore` a
+:class:`FusedObservationEncoder`, which does the concatenation and skips the fused-away
+key. Encoders without our core are untouched.
 The alternative (two networks, robomimic's default) is ``fuse_key: null`` on both the
 ``rgb`` and the ``depth`` cores.
 
@@ -63,7 +61,7 @@ keypoints during a forward pass, and :meth:`MVPaperConv.receptive_field` maps fe
 cells to input pixels (``mv_bench.analysis.features``).
 
 When a checkpoint is loaded the first layer's weights come from the checkpoint, so
-:func:`skip_pretrained_init` (used by :func:`register`'s wrapper of robomimic's
+:func:`skip_pretrained_init` (used by ``mv_bench.compat``'s wrapper of robomimic's
 ``policy_from_checkpoint`` and by :mod:`mv_bench.training.policy`) builds it without
 reading the source: a checkpoint trained from a local file or a download rolls out
 where neither is available.
@@ -71,7 +69,6 @@ where neither is available.
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 from typing import NamedTuple
 
@@ -406,8 +403,11 @@ class MVRGBDCore(ObsCore.EncoderCore, BaseNets.ConvBase):
 
 
 def resolve_class(name):
-    """A backbone/pool class by name, looked up where robomimic's ``eval`` looks."""
-    register()
+    """A backbone/pool class by name, looked up where robomimic's ``eval`` looks (after
+    ``mv_bench.compat.apply()`` put ours there)."""
+    from mv_bench import compat
+
+    compat.apply()
     cls = vars(ObsCore).get(name)
     if not isinstance(cls, type):
         raise EncoderConfigError(f"unknown backbone/pool class {name!r}")
@@ -486,35 +486,6 @@ class FusedObservationEncoder(ObsNets.ObservationEncoder):
         return [dim]
 
 
-_registered = False
-
-
-def register():
-    """Make the classes above nameable in robomimic configs (idempotent): put the backbone
-    and pool into ``robomimic.models.obs_core``'s (and ``base_nets``') namespace, and wrap
-    ``obs_nets.obs_encoder_factory`` so encoders holding an :class:`MVRGBDCore` become
-    :class:`FusedObservationEncoder`. (:class:`MVRGBDCore` registers itself on import.)"""
-    global _registered
-    if _registered:
-        return
-    _registered = True
-    for cls in (MVPaperConv, MVSpatialSoftArgmax):
-        setattr(ObsCore, cls.__name__, cls)
-        setattr(BaseNets, cls.__name__, cls)
-    original = ObsNets.obs_encoder_factory
-
-    @functools.wraps(original)
-    def obs_encoder_factory(*args, **kwargs):
-        enc = original(*args, **kwargs)
-        if any(isinstance(net, MVRGBDCore) for net in enc.obs_nets.values()):
-            enc.__class__ = FusedObservationEncoder
-            enc.check()
-        return enc
-
-    obs_encoder_factory.mv_bench_original = original
-    ObsNets.obs_encoder_factory = obs_encoder_factory
-
-
 def orthogonal_init_(module: nn.Module, generator: torch.Generator | None = None) -> None:
     """Random orthogonal weights and zero biases for every Linear/Conv in ``module``,
     except the first layer of a pretrained :class:`MVPaperConv` (the paper's init)."""
@@ -527,6 +498,3 @@ def orthogonal_init_(module: nn.Module, generator: torch.Generator | None = None
             nn.init.orthogonal_(m.weight, generator=generator)
             if m.bias is not None:
                 nn.init.zeros_(m.bias)
-
-
-register()

@@ -22,9 +22,8 @@ trainer. Its forward pass evaluates the members in one of two ways
 * ``"loop"``: the same template called once per member on that member's slice of the
   stacked parameters (one ``unbind`` per tensor, so gradients come back as one
   ``stack``). On a CPU a step is bound by arithmetic, which batching cannot save, and
-  the five-times larger grouped tensors fall out of cache: ``benchmarks/
-  train_throughput.py`` measured vmap at 0.77x of five separate networks on 2 CPU cores
-  and the loop at 1.02x.
+  the five-times larger grouped tensors fall out of cache (timings: docs/training.md,
+  from ``benchmarks/train_throughput.py``).
 * ``"auto"`` (the default): ``"loop"`` when the parameters are on the CPU, else ``"vmap"``.
 
 Both give the same outputs and gradients (to float rounding). Members can take their own
@@ -35,7 +34,7 @@ batch (``shared=True``; validation and rollouts).
 config plus ``algo.ensemble.n``) and :class:`BCEnsemble` (a ``BC`` whose ``policy`` net is
 an :class:`EnsembleActor` of robomimic ``ActorNetwork``\\ s) register with robomimic when
 this module is imported, so a checkpoint with ``algo_name "bc_ensemble"`` loads through
-``FileUtils.policy_from_checkpoint``. :func:`register` wraps that function so that it
+``FileUtils.policy_from_checkpoint``. ``mv_bench.compat.apply()`` wraps that function so that it
 returns an :class:`EnsemblePolicy` (a ``RolloutPolicy``: the mean action, with the
 members' spread recorded) for ensemble checkpoints, and builds every policy with
 :func:`mv_bench.training.encoder.skip_pretrained_init`.
@@ -297,32 +296,3 @@ class EnsemblePolicy(RolloutPolicy):
         self.last_member_actions = members
         self.spreads.append(float(member_spread(members)))
         return members.mean(axis=0)
-
-
-_registered = False
-
-
-def register():
-    """Wrap ``FileUtils.policy_from_checkpoint`` (idempotent): policies are built without
-    reading a pretrained first-layer source, and ensemble checkpoints come back as an
-    :class:`EnsemblePolicy`."""
-    global _registered
-    if _registered:
-        return
-    _registered = True
-    import functools
-
-    import robomimic.utils.file_utils as FileUtils
-
-    original = FileUtils.policy_from_checkpoint
-
-    @functools.wraps(original)
-    def policy_from_checkpoint(*args, **kwargs):
-        with Encoder.skip_pretrained_init():
-            policy, ckpt_dict = original(*args, **kwargs)
-        if isinstance(policy.policy, BCEnsemble) and not isinstance(policy, EnsemblePolicy):
-            policy = EnsemblePolicy(policy.policy, obs_normalization_stats=policy.obs_normalization_stats)
-        return policy, ckpt_dict
-
-    policy_from_checkpoint.mv_bench_original = original
-    FileUtils.policy_from_checkpoint = policy_from_checkpoint

@@ -67,7 +67,7 @@ class CheckpointPolicy:
 
     Args:
         path: the ``.pth`` checkpoint (loaded with full unpickling: only load checkpoints
-            you trust, see ``mv_bench.compat.robomimic.load_checkpoints_with_pickle``).
+            you trust, see ``mv_bench.compat.robomimic.load_checkpoint``).
         device: torch device (default: CPU unless the config asks for CUDA and it exists).
 
     Attributes: ``rollout_policy`` (robomimic's ``RolloutPolicy``), ``ckpt`` (the checkpoint
@@ -77,11 +77,9 @@ class CheckpointPolicy:
     def __init__(self, path: str, device=None):
         import robomimic.utils.file_utils as FileUtils
 
-        from mv_bench import training
-        from mv_bench.compat import robomimic as compat
+        from mv_bench import compat
 
         compat.apply()
-        training.register()
         self.path = path
         self.rollout_policy, self.ckpt = FileUtils.policy_from_checkpoint(ckpt_path=path, device=device)
         config = json.loads(self.ckpt["config"])

@@ -1,0 +1,102 @@
+"""``mv-bench train``'s files on disk: ``model_best.pth`` in robomimic's checkpoint layout
+(:func:`save_checkpoint`) and ``resume.pth``, the whole training state after an epoch
+(:class:`TrainState`), which only the run with the same fingerprint may continue.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+
+import numpy as np
+
+from mv_bench.io import torch_save
+from mv_bench.training.config import TrainError
+from mv_bench.training.loop import BestWeights
+
+
+def save_checkpoint(path, algo, config, env_meta, shape_meta, extra: dict) -> None:
+    """robomimic's checkpoint layout (``TrainUtils.save_model``) plus an ``mv_bench``
+    entry. A one-member BCEnsemble is written as a plain robomimic ``bc`` checkpoint."""
+    import torch
+    from robomimic.algo import algo_factory
+
+    from mv_bench.training.encoder import skip_pretrained_init
+
+    policy = algo.nets["policy"]
+    if policy.n == 1:
+        with skip_pretrained_init():
+            plain = algo_factory("bc", config, obs_key_shapes=shape_meta["all_shapes"],
+                                 ac_dim=shape_meta["ac_dim"], device=torch.device("cpu"))
+        plain.nets["policy"].load_state_dict(policy.member_state_dict(0))
+        model = plain.serialize()
+    else:
+        model = {k: v.detach().cpu() for k, v in algo.serialize().items()}
+    params = dict(model=model, config=config.dump(), algo_name=config.algo_name,
+                  env_metadata=env_meta, shape_metadata=shape_meta, mv_bench=extra)
+    torch_save(params, path)
+
+
+def run_fingerprint(config, train_demos, valid_demos, patience: int) -> str:
+    """What makes two runs the same run (a saved state of one continues the other): the
+    full config (seed, dataset and output paths included), the demo split, the patience."""
+    text = json.dumps({"config": json.loads(config.dump()), "train_demos": list(train_demos),
+                       "valid_demos": list(valid_demos), "patience": patience}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class TrainState:
+    """``DIR/resume.pth``: everything a run needs to go on after its last finished epoch
+    as if it had not stopped: the stacked parameters, the optimizer's state, each member's
+    best weights, the early-stopping counters and history, and every random generator
+    (the members' shuffles, torch's, numpy's and Python's). Written atomically after
+    every epoch; removed when the run has finished."""
+
+    FILE = "resume.pth"
+
+    def __init__(self, output: str, fingerprint: str, trainer, best: BestWeights):
+        self.path = os.path.join(output, self.FILE)
+        self.fingerprint, self.trainer, self.best = fingerprint, trainer, best
+
+    def save(self, loop: dict) -> None:
+        import torch
+
+        t = self.trainer
+        state = {"fingerprint": self.fingerprint, "loop": loop, "policy": t.policy.state_dict(),
+                 "optimizer": t.optimizer.state_dict(), "best": self.best.state,
+                 "generators": [g.get_state() for g in t.generators],
+                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
+        torch_save(state, self.path)
+
+    def load(self) -> dict | None:
+        """Restore the saved state into the trainer; returns the loop state (for
+        :func:`fit`'s ``start``), or None when there is no saved state."""
+        import torch
+
+        from mv_bench import compat
+
+        if not os.path.exists(self.path):
+            return None
+        try:
+            state = compat.load_checkpoint(self.path, map_location=self.trainer.device)
+        except Exception as err:  # noqa: BLE001  (a truncated or foreign file)
+            raise TrainError(f"cannot read the saved training state {self.path} ({type(err).__name__}); "
+                             "remove it to start over") from None
+        if not isinstance(state, dict) or state.get("fingerprint") != self.fingerprint:
+            raise TrainError(f"{self.path} is the state of another run (its config, demos or patience differ); "
+                             "remove it to start over, or choose another --output")
+        t = self.trainer
+        t.policy.load_state_dict(state["policy"])
+        t.optimizer.load_state_dict(state["optimizer"])
+        self.best.state = {k: v.to(t.device) for k, v in state["best"].items()}
+        for g, g_state in zip(t.generators, state["generators"]):
+            g.set_state(g_state)
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+        return state["loop"]
+
+    def remove(self) -> None:
+        if os.path.exists(self.path):
+            os.remove(self.path)
