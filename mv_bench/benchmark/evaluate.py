@@ -47,9 +47,9 @@ amplify. For the same reason results do depend, in those last bits, on ``lanes``
 ``episodes``: keep both fixed when comparing runs.
 
 **Workers** are spawned processes: each imports ``mv_bench`` (not torch) and builds its
-envs, about 2 s before the first step. Python's spawn also re-imports the calling
-script's ``__main__`` module in each worker, so a script that calls :func:`evaluate` with
-workers should keep heavy imports (torch, robomimic) inside functions.
+envs before the first step. Python's spawn also re-imports the calling script's
+``__main__`` module in each worker, so a script that calls :func:`evaluate` with workers
+should keep heavy imports (torch, robomimic) inside functions.
 
 **Videos.** With ``video_dir``, the first successful and the first failed episode in
 episode order (the same ones whatever the worker count) are written as GIFs,
@@ -61,32 +61,26 @@ while the episode could still be one of the two.
 
 Ctrl-C, an exception or a worker that fails stops every worker; a worker that dies
 raises RuntimeError naming it and its exit status.
+
+The envs and workers are :mod:`mv_bench.benchmark.envs`; here are the lanes' schedule
+(:class:`_Schedule`), each episode's bookkeeping (:class:`_Episodes`) and the result.
 """
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-import signal
 import sys
 import time
-import traceback
 
 import numpy as np
+
+from mv_bench.benchmark.envs import CONSTRUCTION_SEED, Refused, open_lanes
 
 #: default number of lanes (env slots stepped in lockstep); results depend on it in the
 #: last bits of the policy's batched inference, so keep it fixed when comparing runs
 LANES = 8
-#: robosuite's ``seed`` for building every env (unless ``env_kwargs`` give one): the reset
-#: inside an env's constructor draws from it. Every episode is reset with its own seed and
-#: nothing of that first reset is known to carry over (the cabinet tasks' start IK is solved
-#: with the base at the origin), but a seeded construction keeps it so in every process
-CONSTRUCTION_SEED = 0
 #: video upscaling factor (nearest-neighbour) and frame time (seconds: the 10 Hz control rate)
 VIDEO_SCALE = 4
 VIDEO_FRAME_S = 0.1
-#: seconds to wait for workers to exit after being asked to stop, then for a dead
-#: worker's exit status
-_JOIN_S = 10.0
 
 OUTCOMES = ("success", "failure")
 #: ``episode_failure_reason`` of an episode ended by an action with a NaN or inf entry
@@ -103,177 +97,7 @@ def episode_seeds(env_seed: int, n: int) -> list[int]:
 
 
 # --------------------------------------------------------------------------------------
-# envs: in this process, or in worker processes
-# --------------------------------------------------------------------------------------
-class _Refused:
-    """A step the env refused: the action had a NaN or inf entry (its one-line ``message``)."""
-
-    def __init__(self, message: str):
-        self.message = message
-
-
-def _env_op(env, op: str, arg):
-    """``("reset", seed)`` -> obs; ``("step", action)`` -> (obs, reward, done, success), or
-    :class:`_Refused` for a non-finite action."""
-    from mv_bench.tasks import NonFiniteActionError
-
-    if op == "reset":
-        return env.reset(seed=arg)
-    try:
-        obs, reward, done, info = env.step(arg)
-    except NonFiniteActionError as err:
-        return _Refused(str(err))
-    return obs, float(reward), bool(done), bool(info.get("success", False))
-
-
-def _make_envs(task, view, env_kwargs, lanes) -> dict:
-    import mv_bench  # noqa: F401  (registers the tasks)
-    from mv_bench.tasks import make_env
-
-    envs = {}
-    try:
-        for lane in lanes:
-            envs[lane] = make_env(task, view=view, **{"seed": CONSTRUCTION_SEED, **env_kwargs})
-    except BaseException:
-        _close_envs(envs)
-        raise
-    return envs
-
-
-def _close_envs(envs: dict) -> None:
-    for env in envs.values():
-        env.close()
-
-
-class _LocalLanes:
-    """Every lane's env in this process."""
-
-    def __init__(self, task, view, env_kwargs, lanes):
-        self.envs = _make_envs(task, view, env_kwargs, lanes)
-
-    def run(self, requests: dict) -> dict:
-        """{lane: (op, arg)} -> {lane: result} (see :func:`_env_op`)."""
-        return {lane: _env_op(self.envs[lane], op, arg) for lane, (op, arg) in requests.items()}
-
-    def close(self, force: bool = False) -> None:
-        _close_envs(self.envs)
-
-
-def _worker_main(conn, task, view, env_kwargs, lanes) -> None:
-    """A worker process: build the envs of ``lanes``, answer ("ok", None); then for each
-    message, a list of (lane, op, arg), answer ("ok", [(lane, result)]); stop at None.
-    Any error is answered ("error", traceback text) and ends the worker."""
-    # Ctrl-C reaches the whole process group: the main process handles it and stops us
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    envs = {}
-    try:
-        envs = _make_envs(task, view, env_kwargs, lanes)
-        conn.send(("ok", None))
-        while True:
-            msg = conn.recv()
-            if msg is None:
-                break
-            conn.send(("ok", [(lane, _env_op(envs[lane], op, arg)) for lane, op, arg in msg]))
-    except EOFError:
-        pass  # the main process has gone
-    except BaseException:
-        try:
-            conn.send(("error", traceback.format_exc()))
-        except OSError:
-            pass
-    finally:
-        _close_envs(envs)
-        conn.close()
-
-
-class _WorkerLanes:
-    """The lanes' envs in ``workers`` spawn-context processes, lane j in worker j % workers."""
-
-    def __init__(self, task, view, env_kwargs, lanes, workers):
-        ctx = mp.get_context("spawn")
-        self.owner = {lane: lane % workers for lane in lanes}
-        self.procs, self.conns = [], []
-        try:
-            for i in range(workers):
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker_main, name=f"mv_bench-eval-{i}", daemon=True,
-                                   args=(child, task, view, env_kwargs, [lane for lane in lanes if lane % workers == i]))
-                proc.start()
-                child.close()  # the worker holds the only other end: its death is EOF here
-                self.procs.append(proc)
-                self.conns.append(parent)
-            for i in range(workers):
-                self._recv(i)
-        except BaseException:
-            self.close(force=True)
-            raise
-
-    def _died(self, i) -> RuntimeError:
-        proc = self.procs[i]
-        proc.join(_JOIN_S)
-        code = proc.exitcode
-        if code is not None and code < 0:
-            try:
-                status = f"killed by {signal.Signals(-code).name}"
-            except ValueError:
-                status = f"killed by signal {-code}"
-        else:
-            status = "still running" if code is None else f"exit code {code}"
-        return RuntimeError(f"evaluation worker {i} (pid {proc.pid}) died ({status})")
-
-    def _send(self, i, msg) -> None:
-        try:
-            self.conns[i].send(msg)
-        except OSError:  # BrokenPipeError, ConnectionResetError
-            raise self._died(i) from None
-
-    def _recv(self, i):
-        try:
-            status, payload = self.conns[i].recv()
-        except (EOFError, OSError):
-            raise self._died(i) from None
-        if status == "error":
-            raise RuntimeError(f"evaluation worker {i} (pid {self.procs[i].pid}) failed:\n{payload}")
-        return payload
-
-    def run(self, requests: dict) -> dict:
-        """{lane: (op, arg)} -> {lane: result}: every worker gets its lanes' requests, then
-        they run in parallel while their answers are collected."""
-        msgs = {}
-        for lane, (op, arg) in requests.items():
-            msgs.setdefault(self.owner[lane], []).append((lane, op, arg))
-        for i, msg in msgs.items():
-            self._send(i, msg)
-        results = {}
-        for i in msgs:
-            results.update(self._recv(i))
-        return results
-
-    def close(self, force: bool = False) -> None:
-        """Stop the workers: ask them (``force``: kill them), wait, kill what is left."""
-        if not force:
-            for conn in self.conns:
-                try:
-                    conn.send(None)
-                except OSError:
-                    pass
-            deadline = time.monotonic() + _JOIN_S
-            for proc in self.procs:
-                proc.join(max(0.0, deadline - time.monotonic()))
-        for proc in self.procs:
-            if proc.is_alive():
-                proc.terminate()
-        for proc in self.procs:
-            proc.join(_JOIN_S)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-        for conn in self.conns:
-            conn.close()
-
-
-# --------------------------------------------------------------------------------------
-# evaluation
+# episode bookkeeping
 # --------------------------------------------------------------------------------------
 class _Episode:
     """The running totals of one episode."""
@@ -289,6 +113,82 @@ class _Episode:
         self.frames = [] if record else None
 
 
+class _Episodes:
+    """Every episode's outcome by index, the observation keys the policy was given, and
+    the lowest-index finished episode of each outcome whose frames were kept (videos)."""
+
+    def __init__(self, n: int, video_dir: str | None):
+        self.n, self.video_dir = n, video_dir
+        self.success, self.returns, self.steps, self.yaws, self.spreads, self.reasons = ([None] * n for _ in range(6))
+        self.best = dict.fromkeys(OUTCOMES)
+        self.received = set()
+
+    def wanted(self, index: int) -> bool:
+        """Whether episode ``index`` could still be one of the videos."""
+        return self.video_dir is not None and any(
+            self.best[o] is None or self.best[o].index > index for o in OUTCOMES)
+
+    def start(self, index: int) -> _Episode:
+        return _Episode(index, self.wanted(index))
+
+    def observe(self, ep: _Episode, obs) -> None:
+        """Keep ``obs``'s image while ``ep`` could still be a video."""
+        if ep.frames is not None and obs is not None:
+            if self.wanted(ep.index):
+                ep.frames.append(np.array(obs["basecam_image"]))
+            else:
+                ep.frames = None  # a lower-index episode already has both videos
+
+    def finish(self, ep: _Episode) -> None:
+        k = ep.index
+        self.success[k], self.returns[k], self.steps[k], self.yaws[k] = ep.success, ep.ret, ep.steps, ep.base_yaw
+        self.reasons[k] = ep.failure_reason
+        self.spreads[k] = float(np.mean(ep.spreads)) if ep.spreads else None
+        outcome = OUTCOMES[0] if ep.success else OUTCOMES[1]
+        if ep.frames is not None and (self.best[outcome] is None or self.best[outcome].index > k):
+            self.best[outcome] = ep
+
+    @property
+    def successes(self) -> int:
+        return sum(bool(s) for s in self.success)
+
+    def write_videos(self, stem: str) -> dict:
+        """{outcome: GIF path} of the videos written (none without a video folder)."""
+        videos = {}
+        if self.video_dir is not None:
+            os.makedirs(self.video_dir, exist_ok=True)
+            for outcome in OUTCOMES:
+                if self.best[outcome] is not None:
+                    videos[outcome] = os.path.join(self.video_dir, f"{stem}_{outcome}.gif")
+                    _write_gif(videos[outcome], self.best[outcome].frames)
+        return videos
+
+    def result(self, seeds: list, **run) -> dict:
+        """:func:`evaluate`'s result: the per-episode and total fields, the ``run``'s own
+        (wall time, videos, workers, lanes), then the ensemble spreads if there are any."""
+        n_success = int(sum(self.success))
+        out = {
+            "episode_seeds": seeds,
+            "episode_success": [bool(s) for s in self.success],
+            "episode_returns": [float(r) for r in self.returns],
+            "episode_steps": [int(s) for s in self.steps],
+            "episode_base_yaw": [float(y) for y in self.yaws],
+            "episode_failure_reason": self.reasons,
+            "observation_keys": sorted(self.received),
+            "successes": n_success,
+            "episodes": self.n,
+            "success_rate": n_success / self.n,
+            "mean_base_yaw": float(np.mean(self.yaws)),
+            "steps": int(sum(self.steps)),
+            **run,
+        }
+        if all(s is not None for s in self.spreads):
+            out["episode_spread"] = [float(s) for s in self.spreads]
+            totals = [s * n for s, n in zip(self.spreads, self.steps)]
+            out["mean_spread"] = float(sum(totals) / sum(self.steps))
+        return out
+
+
 def _write_gif(path: str, frames) -> None:
     import imageio.v3 as iio
 
@@ -296,6 +196,91 @@ def _write_gif(path: str, frames) -> None:
     iio.imwrite(path, np.stack(big), extension=".gif", duration=int(VIDEO_FRAME_S * 1000), loop=0)
 
 
+# --------------------------------------------------------------------------------------
+# lanes
+# --------------------------------------------------------------------------------------
+class _Schedule:
+    """Which lane runs which episode: a lane without an episode takes the next one of the
+    queue (lanes in order) and is reset for it at the next step."""
+
+    def __init__(self, seeds: list, lanes: list, episodes: _Episodes):
+        self.seeds, self.lanes, self.episodes = seeds, lanes, episodes
+        self.running = {}  # lane -> _Episode
+        self.next_index = 0
+
+    def resets(self) -> dict:
+        """{lane: ("reset", seed)} for every idle lane that gets an episode."""
+        requests = {}
+        for lane in self.lanes:
+            if lane not in self.running and self.next_index < len(self.seeds):
+                requests[lane] = ("reset", self.seeds[self.next_index])
+                self.running[lane] = self.episodes.start(self.next_index)
+                self.next_index += 1
+        return requests
+
+
+def _outcome(ep: _Episode, op: str, result, policy, label: str, seed: int):
+    """(observation or None, done) of one lane's env answer, ``ep`` updated."""
+    from tqdm import tqdm
+
+    if op == "reset":
+        ep.base_yaw = float(np.asarray(result["base_pose"])[3])
+        policy.reset()
+        return result, False
+    if isinstance(result, Refused):  # the action had a NaN or inf entry
+        ep.failure_reason, ep.success = NON_FINITE_ACTION, False
+        tqdm.write(f"{label}: episode {ep.index} (seed {seed}) failed: {result.message}", file=sys.stderr)
+        return None, True
+    obs, reward, done, ok = result
+    ep.steps += 1
+    ep.ret += reward
+    ep.success = ep.success or ok
+    return obs, done
+
+
+def _advance(schedule: _Schedule, requests: dict, results: dict, policies: list, policy_keys, bar, label: str):
+    """Book every lane's answer; returns (lanes to act for, their observations), lane order."""
+    episodes = schedule.episodes
+    acting, observations = [], []
+    for lane in schedule.lanes:
+        if lane not in results:
+            continue
+        ep = schedule.running[lane]
+        obs, done = _outcome(ep, requests[lane][0], results[lane], policies[lane], label, schedule.seeds[ep.index])
+        episodes.observe(ep, obs)
+        if done:
+            episodes.finish(ep)
+            bar.update(1)
+            bar.set_postfix(success=episodes.successes)
+            del schedule.running[lane]
+            continue
+        if policy_keys is not None:
+            obs = {key: obs[key] for key in policy_keys if key in obs}
+        episodes.received.update(obs)
+        acting.append(lane)
+        observations.append(obs)
+    return acting, observations
+
+
+def _act(first, batched: bool, policies: list, acting: list, observations: list, running: dict) -> list:
+    """The actions for the ``acting`` lanes: one batch through ``first``, or each lane's own policy."""
+    from mv_bench.training.policy import act_batch
+
+    if not batched:
+        return [np.asarray(policies[lane](obs), dtype=np.float64) for lane, obs in zip(acting, observations)]
+    actions = act_batch(first, observations)
+    if len(actions) != len(acting):
+        raise ValueError(f"the policy's act_batch returned {len(actions)} actions for {len(acting)} observations")
+    row_spreads = getattr(first, "last_spreads", None)
+    if row_spreads is not None:
+        for lane, spread in zip(acting, row_spreads):
+            running[lane].spreads.append(float(spread))
+    return actions
+
+
+# --------------------------------------------------------------------------------------
+# evaluation
+# --------------------------------------------------------------------------------------
 def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int = 100, workers: int = 1,
              env_kwargs: dict | None = None, video_dir: str | None = None, video_stem: str = "rollout",
              progress: bool = True, desc: str | None = None, lanes: int = LANES, policy_keys=None) -> dict:
@@ -329,7 +314,7 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     """
     from tqdm import tqdm
 
-    from mv_bench.training.policy import act_batch, as_policy
+    from mv_bench.training.policy import as_policy
 
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
@@ -347,128 +332,30 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     # one policy for all lanes when it takes batches, else one per lane
     policies = [first] * n_lanes if batched else [first] + [as_policy(policy_factory()) for _ in range(n_lanes - 1)]
 
-    best = dict.fromkeys(OUTCOMES)  # outcome -> the lowest-index finished _Episode with it
-
-    def wanted(index) -> bool:
-        return video_dir is not None and any(best[o] is None or best[o].index > index for o in OUTCOMES)
-
-    success, returns, steps, yaws, spreads, reasons = ([None] * episodes for _ in range(6))
-    received = set()  # the observation keys the policy was given
-    bar = tqdm(total=episodes, desc=desc or f"eval {task}/{view}", unit="ep", disable=not progress)
+    label = desc or f"eval {task}/{view}"
+    book = _Episodes(episodes, video_dir)
+    schedule = _Schedule(seeds, list(range(n_lanes)), book)
+    bar = tqdm(total=episodes, desc=label, unit="ep", disable=not progress)
     envs = None
     finished = False
     try:
-        lane_ids = list(range(n_lanes))
-        envs = (_LocalLanes(task, view, env_kwargs, lane_ids) if workers == 1
-                else _WorkerLanes(task, view, env_kwargs, lane_ids, workers))
-        running = {}  # lane -> _Episode
-        next_index = 0
-        requests = {}
-        for lane in lane_ids:
-            requests[lane] = ("reset", seeds[next_index])
-            running[lane] = _Episode(next_index, wanted(next_index))
-            next_index += 1
+        envs = open_lanes(task, view, env_kwargs, schedule.lanes, workers)
+        requests = schedule.resets()
         while requests:
             results = envs.run(requests)
-            acting, observations = [], []
-            for lane in lane_ids:
-                if lane not in results:
-                    continue
-                ep = running[lane]
-                if requests[lane][0] == "reset":
-                    obs, done = results[lane], False
-                    ep.base_yaw = float(np.asarray(obs["base_pose"])[3])
-                    policies[lane].reset()
-                elif isinstance(results[lane], _Refused):  # the action had a NaN or inf entry
-                    obs, done = None, True
-                    ep.failure_reason, ep.success = NON_FINITE_ACTION, False
-                    tqdm.write(f"{desc or f'eval {task}/{view}'}: episode {ep.index} (seed {seeds[ep.index]}) "
-                               f"failed: {results[lane].message}", file=sys.stderr)
-                else:
-                    obs, reward, done, ok = results[lane]
-                    ep.steps += 1
-                    ep.ret += reward
-                    ep.success = ep.success or ok
-                if ep.frames is not None and obs is not None:
-                    if wanted(ep.index):
-                        ep.frames.append(np.array(obs["basecam_image"]))
-                    else:
-                        ep.frames = None  # a lower-index episode already has both videos
-                if done:
-                    k = ep.index
-                    success[k], returns[k], steps[k], yaws[k] = ep.success, ep.ret, ep.steps, ep.base_yaw
-                    reasons[k] = ep.failure_reason
-                    spreads[k] = float(np.mean(ep.spreads)) if ep.spreads else None
-                    outcome = OUTCOMES[0] if ep.success else OUTCOMES[1]
-                    if ep.frames is not None and (best[outcome] is None or best[outcome].index > k):
-                        best[outcome] = ep
-                    bar.update(1)
-                    bar.set_postfix(success=sum(bool(s) for s in success))
-                    del running[lane]
-                    continue
-                if policy_keys is not None:
-                    obs = {key: obs[key] for key in policy_keys if key in obs}
-                received.update(obs)
-                acting.append(lane)
-                observations.append(obs)
-            requests = {}
-            for lane in lane_ids:
-                if lane not in running and next_index < episodes:
-                    requests[lane] = ("reset", seeds[next_index])
-                    running[lane] = _Episode(next_index, wanted(next_index))
-                    next_index += 1
-            if not acting:
-                continue
-            if batched:
-                actions = act_batch(first, observations)
-                if len(actions) != len(acting):
-                    raise ValueError(f"the policy's act_batch returned {len(actions)} actions for {len(acting)} "
-                                     "observations")
-                row_spreads = getattr(first, "last_spreads", None)
-                if row_spreads is not None:
-                    for lane, spread in zip(acting, row_spreads):
-                        running[lane].spreads.append(float(spread))
-            else:
-                actions = [np.asarray(policies[lane](obs), dtype=np.float64) for lane, obs in zip(acting, observations)]
-            for lane, action in zip(acting, actions):
-                requests[lane] = ("step", action)
+            acting, observations = _advance(schedule, requests, results, policies, policy_keys, bar, label)
+            requests = schedule.resets()
+            if acting:
+                actions = _act(first, batched, policies, acting, observations, schedule.running)
+                requests.update((lane, ("step", action)) for lane, action in zip(acting, actions))
         finished = True
     finally:
         bar.close()
         if envs is not None:
             envs.close(force=not finished)
 
-    videos = {}
-    if video_dir is not None:
-        os.makedirs(video_dir, exist_ok=True)
-        for outcome in OUTCOMES:
-            if best[outcome] is not None:
-                videos[outcome] = os.path.join(video_dir, f"{video_stem}_{outcome}.gif")
-                _write_gif(videos[outcome], best[outcome].frames)
-    n_success = int(sum(success))
-    out = {
-        "episode_seeds": seeds,
-        "episode_success": [bool(s) for s in success],
-        "episode_returns": [float(r) for r in returns],
-        "episode_steps": [int(s) for s in steps],
-        "episode_base_yaw": [float(y) for y in yaws],
-        "episode_failure_reason": reasons,
-        "observation_keys": sorted(received),
-        "successes": n_success,
-        "episodes": episodes,
-        "success_rate": n_success / episodes,
-        "mean_base_yaw": float(np.mean(yaws)),
-        "steps": int(sum(steps)),
-        "wall_time_s": time.perf_counter() - start,
-        "videos": videos,
-        "workers": workers,
-        "lanes": n_lanes,
-    }
-    if all(s is not None for s in spreads):
-        out["episode_spread"] = [float(s) for s in spreads]
-        totals = [s * n for s, n in zip(spreads, steps)]
-        out["mean_spread"] = float(sum(totals) / sum(steps))
-    return out
+    videos = book.write_videos(video_stem)
+    return book.result(seeds, wall_time_s=time.perf_counter() - start, videos=videos, workers=workers, lanes=n_lanes)
 
 
 __all__ = ["LANES", "CONSTRUCTION_SEED", "NON_FINITE_ACTION", "episode_seeds", "evaluate"]
