@@ -10,7 +10,7 @@ import time
 import pytest
 
 from mv_bench.benchmark import records
-from mv_bench.benchmark import runner
+from mv_bench.benchmark import backends, runner
 from mv_bench.benchmark.jobs import Paths, train_device
 from mv_bench.benchmark.runner import GpuPool, RunError, plan, schedule, visible_gpus
 from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
@@ -252,10 +252,10 @@ def test_local_backend_shows_a_job_only_its_gpu(tmp_path, monkeypatch):
         def wait(self):
             return 0
 
-    monkeypatch.setattr(runner.subprocess, "Popen", Proc)
+    monkeypatch.setattr(backends.subprocess, "Popen", Proc)
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"]), ["train.gpus=1"]))
     paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
-    backend = runner.LocalBackend(paths, resume=False, cpus=2, gpus=["4", "7"])
+    backend = backends.LocalBackend(paths, resume=False, cpus=2, gpus=["4", "7"])
     backend.submit(jobs[1], 1).result()
     backend.submit(jobs[0], None).result()
     backend.shutdown()
@@ -278,7 +278,7 @@ def test_ray_backend_asks_ray_for_the_gpu_share(tmp_path):
                     return f
             return Ref()
 
-    backend = runner.RayBackend.__new__(runner.RayBackend)  # no Ray started: only submit's options are checked
+    backend = backends.RayBackend.__new__(backends.RayBackend)  # no Ray started: only submit's options are checked
     backend.remote, backend.paths, backend.resume = Remote(), Paths("t", str(tmp_path), str(tmp_path)), False
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"]), ["train.gpus=0.25"]))
     for job in jobs[:2]:

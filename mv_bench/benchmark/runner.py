@@ -40,17 +40,15 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import contextlib
-import ctypes
 import json
 import os
 import shlex
-import signal
 import subprocess
 import sys
-import threading
 import time
 
 from mv_bench.benchmark import lock, records
+from mv_bench.benchmark.backends import LocalBackend, RayBackend
 from mv_bench.benchmark.jobs import Paths, execute, train_progress
 from mv_bench.benchmark.records import KINDS
 from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
@@ -142,128 +140,39 @@ class GpuPool:
 
 
 # --------------------------------------------------------------------------------------
-# backends: submit(job, gpu) -> concurrent.futures.Future of the job's record path; gpu is
-# the GpuPool index the scheduler gave the job (None: no GPU)
-# --------------------------------------------------------------------------------------
-def _die_with_parent() -> None:
-    """preexec_fn: ask Linux to SIGKILL this child when the runner dies."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
-class LocalBackend:
-    """Each job in a fresh Python process; the process writes its record."""
-
-    name = "local"
-
-    def __init__(self, paths: Paths, resume: bool, cpus: int, gpus: list):
-        self.paths, self.resume, self.cpus = paths, resume, cpus
-        self.gpus = list(gpus)  # CUDA_VISIBLE_DEVICES entry of each GpuPool index
-        self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, cpus))
-        self.procs = set()
-        self.lock = threading.Lock()
-
-    def _run(self, job: Job, gpu) -> str:
-        log = self.paths.log(job)
-        os.makedirs(os.path.dirname(log), exist_ok=True)
-        cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
-               "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
-        env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus),
-                   CUDA_VISIBLE_DEVICES="" if gpu is None else self.gpus[gpu])
-        with open(log, "w") as out:
-            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                    preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
-            with self.lock:
-                self.procs.add(proc)
-            rc = proc.wait()
-            with self.lock:
-                self.procs.discard(proc)
-        if rc != 0:
-            raise RuntimeError(f"{job.id} failed (exit {rc}); see {log}: {_last_line(log)}")
-        return self.paths.record(job)
-
-    def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
-        return self.pool.submit(self._run, job, gpu)
-
-    def shutdown(self) -> None:
-        with self.lock:
-            for proc in self.procs:
-                proc.kill()
-        self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _last_line(path: str) -> str:
-    try:
-        with open(path, errors="replace") as f:
-            lines = [line.strip() for line in f if line.strip()]
-    except OSError:
-        return ""
-    return lines[-1][:300] if lines else ""
-
-
-def _ray_job(job_dict: dict, paths_dict: dict, resume: bool) -> dict:
-    """A Ray task: run one job, its output in the job's log file; return its record."""
-    paths = Paths(**paths_dict)
-    job = Job.from_dict(job_dict)
-    log = paths.log(job)
-    os.makedirs(os.path.dirname(log), exist_ok=True)
-    with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-        import mv_bench  # noqa: F401  (registers the tasks in this worker)
-
-        return execute(job, paths, resume=resume, progress=True)
-
-
-class RayBackend:
-    """Each job a Ray task (``num_cpus`` = the job's cores) in a worker process of its
-    own; the driver writes the records it returns."""
-
-    name = "ray"
-
-    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int, gpus: int | None = None):
-        try:
-            import ray
-        except ImportError:
-            raise RunError("--backend ray needs Ray: pip install -e .[ray]") from None
-        self.ray, self.paths, self.resume = ray, paths, resume
-        self.started = not ray.is_initialized()
-        if self.started:
-            kwargs = {"address": address} if address else {"num_cpus": cpus, "include_dashboard": False}
-            if gpus is not None and not address:
-                kwargs["num_gpus"] = gpus
-            ray.init(log_to_driver=False, configure_logging=False, **kwargs)
-        self.remote = ray.remote(max_calls=1)(_ray_job)
-
-    def gpu_count(self) -> int:
-        """The GPUs of the Ray cluster (Ray places GPU jobs itself)."""
-        return int(self.ray.cluster_resources().get("GPU", 0))
-
-    def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
-        ref = self.remote.options(num_cpus=job.cpus, num_gpus=job.gpus).remote(job.to_dict(), self.paths.to_dict(),
-                                                                                self.resume)
-        done = concurrent.futures.Future()
-
-        def finish(source):
-            try:
-                record = source.result()
-                path = self.paths.record(job)
-                records.write_record(path, record)
-                done.set_result(path)
-            except Exception as err:  # noqa: BLE001  (passed on to the scheduler)
-                done.set_exception(RuntimeError(f"{job.id} failed on Ray: {str(err).strip().splitlines()[-1]}"))
-
-        ref.future().add_done_callback(finish)
-        return done
-
-    def shutdown(self) -> None:
-        if self.started:
-            self.ray.shutdown()
-
-
-# --------------------------------------------------------------------------------------
 # scheduling
 # --------------------------------------------------------------------------------------
+def _progress_bars(todo: list, train_epochs: dict, progress: bool) -> dict:
+    """{kind: tqdm bar} for the kinds ``todo`` has; the train bar counts epochs when
+    ``train_epochs`` ({job id: [finished, most]}) is given."""
+    from tqdm import tqdm
+
+    bars = {}
+    for kind in KINDS:
+        total = sum(j.kind == kind for j in todo)
+        if kind == "train" and train_epochs:
+            bars[kind] = tqdm(total=sum(most for _, most in train_epochs.values()), desc=f"{kind:8s}", unit="epoch",
+                              initial=sum(n for n, _ in train_epochs.values()), position=len(bars), leave=True)
+            bars[kind].set_postfix(jobs=f"0/{total}")
+        elif total:
+            bars[kind] = tqdm(total=total, desc=f"{kind:8s}", position=len(bars), disable=not progress, leave=True)
+    return bars
+
+
+def _count_ended(job, bars: dict, ended: dict, train_epochs: dict, failed: dict) -> None:
+    """``job`` has ended (done, failed or skipped): its bar moves."""
+    ended[job.kind] += 1
+    bar = bars[job.kind]
+    if job.id in train_epochs:
+        train_epochs[job.id][0] = train_epochs[job.id][1]
+        bar.n = sum(n for n, _ in train_epochs.values())
+        n_failed = sum(1 for j in failed if j.startswith("train"))
+        bar.set_postfix(jobs=f"{ended['train']}/{len(train_epochs)}", **({"failed": n_failed} if n_failed else {}))
+    else:
+        bar.update(1)
+        bar.set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
+
+
 def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progress: bool = True, epochs=None,
              poll_s: float = 1.0) -> dict:
     """Run ``todo`` on ``backend``: a job starts when its dependencies are finished, its
@@ -285,29 +194,11 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
     done, failed, skipped = set(finished), {}, []
     # train job id -> [epochs finished, most epochs], when the train bar counts epochs
     train_epochs = {j.id: list(epochs(j)) for j in todo if j.kind == "train"} if epochs and progress else {}
-    bars = {}
-    for i, kind in enumerate(KINDS):
-        total = sum(j.kind == kind for j in todo)
-        if kind == "train" and train_epochs:
-            bars[kind] = tqdm(total=sum(most for _, most in train_epochs.values()), desc=f"{kind:8s}", unit="epoch",
-                              initial=sum(n for n, _ in train_epochs.values()), position=len(bars), leave=True)
-            bars[kind].set_postfix(jobs=f"0/{total}")
-        elif total:
-            bars[kind] = tqdm(total=total, desc=f"{kind:8s}", position=len(bars), disable=not progress, leave=True)
+    bars = _progress_bars(todo, train_epochs, progress)
     ended = dict.fromkeys(KINDS, 0)
 
     def count(job) -> None:
-        """``job`` has ended (done, failed or skipped): its bar moves."""
-        ended[job.kind] += 1
-        bar = bars[job.kind]
-        if job.id in train_epochs:
-            train_epochs[job.id][0] = train_epochs[job.id][1]
-            bar.n = sum(n for n, _ in train_epochs.values())
-            n_failed = sum(1 for j in failed if j.startswith("train"))
-            bar.set_postfix(jobs=f"{ended['train']}/{len(train_epochs)}", **({"failed": n_failed} if n_failed else {}))
-        else:
-            bar.update(1)
-            bar.set_postfix(failed=sum(1 for j in failed if j.startswith(job.kind)))
+        _count_ended(job, bars, ended, train_epochs, failed)
 
     waiting, running, free = list(todo), {}, cpus
     try:
