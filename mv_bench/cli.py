@@ -159,26 +159,41 @@ class BadArgument(ValueError):
     """A bad command-line value (one-line error, exit 2)."""
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
-    sub = parser.add_subparsers(dest="command", required=True)
-    from mv_bench.analysis import features
-    from mv_bench.benchmark import report, runner, score
+def _check(args) -> int:
+    check(args.out)
+    return 0
 
-    for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
-                               ("report", report, "leaderboard, plots and results/index.html from the run records"),
-                               ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
-                               ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
-        p = sub.add_parser(name, help=text)
-        module.add_arguments(p)
-        p.set_defaults(handler=module.run)
-    p = sub.add_parser("check", help="a quick check of the install (envs, a small dataset, views)")
-    p.add_argument("--out", default="results/check", help="output folder")
-    sub.add_parser("tasks", help="list the tasks")
-    p = sub.add_parser("render-views", help="save base-camera images of tasks at several base yaws")
-    p.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
-    p.add_argument("--yaws", nargs="*", type=float, default=list(DEFAULT_YAWS), help="base yaw offsets, radians")
-    p.add_argument("--out", default="docs/views", help="output folder")
+
+def _list_tasks(args) -> int:
+    from mv_bench.tasks import TASKS
+
+    for name in sorted(TASKS):
+        print(f"{name:18s}{TASKS[name]}")
+    return 0
+
+
+def _render_views(args) -> int:
+    for path in render_views(_tasks(args.tasks), args.yaws, args.out):
+        print(path)
+    return 0
+
+
+def _train(args) -> int:
+    from mv_bench.training.train import run
+
+    return run(args)
+
+
+def _validate(args) -> int:
+    from mv_bench.data.validate import validate
+
+    report = validate(args.dataset, replay_demos=args.replay)
+    print(report.text())
+    return 0 if report.ok else 1
+
+
+def _add_data_commands(sub) -> None:
+    """``collect``, ``teleop`` and ``validate``."""
     p = sub.add_parser("collect", help="collect scripted-expert demonstrations into a robomimic HDF5 file")
     p.add_argument("--task", required=True)
     p.add_argument("--view", choices=["fixed", "multiview"], required=True)
@@ -189,6 +204,7 @@ def main(argv=None) -> int:
     p.add_argument("--dart-sigma", type=float, default=0.0, help="DART noise on executed actions (0: off)")
     p.add_argument("--demo-counts", type=int, nargs="*", default=None, help="filter-key demo counts (default 25..200)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    p.set_defaults(handler=_collect)
     p = sub.add_parser("teleop", help="record demonstrations from a person (appends to --out)")
     p.add_argument("--task", required=True)
     p.add_argument("--view", choices=["fixed", "multiview"], required=True)
@@ -196,49 +212,60 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--device", choices=["keyboard", "spacemouse"], default="keyboard")
     p.add_argument("--seed", type=int, default=0)
-    p = sub.add_parser("train", help="train the paper's BC policy (5-member ensemble, early stopping)")
-    from mv_bench.training.train import add_arguments as add_train_arguments
-
-    add_train_arguments(p)
+    p.set_defaults(handler=_teleop)
     p = sub.add_parser("validate", help="check a dataset against the mv_bench format")
     p.add_argument("dataset")
     p.add_argument("--replay", type=int, default=2, help="demos to replay (default 2)")
-    args = parser.parse_args(argv)
+    p.set_defaults(handler=_validate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mv-bench`` parser: every command sets ``handler``, a function of the parsed
+    arguments that returns the exit code."""
+    from mv_bench.analysis import features
+    from mv_bench.benchmark import report, runner, score
+    from mv_bench.training.train import add_arguments as add_train_arguments
+
+    parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
+                               ("report", report, "leaderboard, plots and results/index.html from the run records"),
+                               ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
+                               ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
+        p = sub.add_parser(name, help=text)
+        module.add_arguments(p)
+        p.set_defaults(handler=module.run)
+    p = sub.add_parser("check", help="a quick check of the install (envs, a small dataset, views)")
+    p.add_argument("--out", default="results/check", help="output folder")
+    p.set_defaults(handler=_check)
+    sub.add_parser("tasks", help="list the tasks").set_defaults(handler=_list_tasks)
+    p = sub.add_parser("render-views", help="save base-camera images of tasks at several base yaws")
+    p.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
+    p.add_argument("--yaws", nargs="*", type=float, default=list(DEFAULT_YAWS), help="base yaw offsets, radians")
+    p.add_argument("--out", default="docs/views", help="output folder")
+    p.set_defaults(handler=_render_views)
+    _add_data_commands(sub)
+    p = sub.add_parser("train", help="train the paper's BC policy (5-member ensemble, early stopping)")
+    add_train_arguments(p)
+    p.set_defaults(handler=_train)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
 
     import mv_bench  # noqa: F401  (registers robot and tasks)
     from mv_bench.data.dataset import DatasetError
     from mv_bench.experts import NoExpertError
-    from mv_bench.tasks import TASKS, UnknownTaskError
+    from mv_bench.tasks import UnknownTaskError
 
+    # the commands that build robomimic policies (train, eval, analyze-features) make the
+    # robomimic adaptations themselves (mv_bench.compat.apply): the others stay light
     try:
-        if getattr(args, "handler", None):
-            return args.handler(args)
-        if args.command == "check":
-            check(args.out)
-        elif args.command == "tasks":
-            for name in sorted(TASKS):
-                print(f"{name:18s}{TASKS[name]}")
-        elif args.command == "render-views":
-            for path in render_views(_tasks(args.tasks), args.yaws, args.out):
-                print(path)
-        elif args.command == "collect":
-            return _collect(args)
-        elif args.command == "train":
-            from mv_bench.training.train import run as run_training
-
-            return run_training(args)
-        elif args.command == "teleop":
-            return _teleop(args)
-        elif args.command == "validate":
-            from mv_bench.data.validate import validate
-
-            report = validate(args.dataset, replay_demos=args.replay)
-            print(report.text())
-            return 0 if report.ok else 1
+        return args.handler(args)
     except (UnknownTaskError, NoExpertError, BadArgument, DatasetError) as err:
         print(f"mv-bench: error: {err}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

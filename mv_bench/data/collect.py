@@ -10,7 +10,6 @@ counted and reported, never written.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass
 
@@ -119,7 +118,3 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
                                                          "dart_sigma": getattr(noise, "sigma", 0.0)})
     return CollectReport(demos=n, attempts=have + failures, failures=failures, steps=steps,
                          seconds=time.perf_counter() - start)
-
-
-def default_workers() -> int:
-    return max(1, min(os.cpu_count() or 1, 8))
