@@ -17,14 +17,11 @@ import pytest
 import torch
 
 from demo_helpers import write_reach_dataset
-from mv_bench.compat import robomimic as compat
+from mv_bench import compat
 
-compat.apply()
+compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
 
-from mv_bench import training  # noqa: E402
-
-training.register()
-
+from mv_bench.analysis import feature_recording as FR  # noqa: E402
 from mv_bench.analysis import features as FT  # noqa: E402
 from mv_bench.analysis import geometry as geo  # noqa: E402
 from mv_bench.robots import camera as cam  # noqa: E402
@@ -351,11 +348,11 @@ def test_select_features_keeps_the_most_active_of_those_on_the_label_80_percent_
 
 def test_recording_window_rules():
     d = np.array([0.5, 0.4, 0.3, 0.2, 0.25, 0.3, 0.4, 0.5])
-    assert FT.recording_window(4, d, 8, 3) == {"rule": "close", "anchor": 4, "start": 3, "stop": 6}
-    assert FT.recording_window(0, d, 8, 3)["start"] == 0
-    assert FT.recording_window(None, d, 8, 3) == {"rule": "closest_approach", "anchor": 3, "start": 2, "stop": 5}
-    assert FT.recording_window(7, d, 8, 3)["start"] == 5  # moved earlier to fit
-    assert FT.recording_window(None, d[:2], 2, 5) == {"rule": "closest_approach", "anchor": 1, "start": 0, "stop": 2}
+    assert FR.recording_window(4, d, 8, 3) == {"rule": "close", "anchor": 4, "start": 3, "stop": 6}
+    assert FR.recording_window(0, d, 8, 3)["start"] == 0
+    assert FR.recording_window(None, d, 8, 3) == {"rule": "closest_approach", "anchor": 3, "start": 2, "stop": 5}
+    assert FR.recording_window(7, d, 8, 3)["start"] == 5  # moved earlier to fit
+    assert FR.recording_window(None, d[:2], 2, 5) == {"rule": "closest_approach", "anchor": 1, "start": 0, "stop": 2}
 
 
 def synthetic_samples(rng, checkpoint, episodes=2, steps=3):
@@ -367,7 +364,7 @@ def synthetic_samples(rng, checkpoint, episodes=2, steps=3):
 
     K = mv_panda.camera_intrinsics()
     T_BC = mv_panda.camera_pose_in_base()
-    rec = FT.PolicySamples(checkpoint=checkpoint, n_members=2, n_channels=3)
+    rec = FR.PolicySamples(checkpoint=checkpoint, n_members=2, n_channels=3)
     hit_pattern = {2: 5, 4: 4}
     noise = {}
     for e in range(episodes):
@@ -513,7 +510,7 @@ def test_reader_matches_the_policy_members_and_recording_refuses_only_vmap(check
     env.base_yaw_range = None
     obs = env.reset(seed=11)
     for policy, members in ((pi_m, 2), (pi_f, 1)):
-        reader = FT.SoftArgmaxReader(policy)
+        reader = FR.SoftArgmaxReader(policy)
         policy.reset()
         action = policy(obs)
         feats = reader(obs)
@@ -525,11 +522,11 @@ def test_reader_matches_the_policy_members_and_recording_refuses_only_vmap(check
         px = feats["pixels"]
         assert np.all((px >= 5.5) & (px <= [57.5, 41.5]))
     # a channel zeroed after the ReLU: a flat map (range 0, peak 0), its keypoint the centre
-    conv = next(m for m in FT.SoftArgmaxReader(pi_f).net.modules() if isinstance(m, E.MVPaperConv)).conv3
+    conv = next(m for m in FR.SoftArgmaxReader(pi_f).net.modules() if isinstance(m, E.MVPaperConv)).conv3
     with torch.no_grad():
         conv.weight[5] = 0.0
         conv.bias[5] = -1.0
-    feats = FT.SoftArgmaxReader(pi_f)(obs)
+    feats = FR.SoftArgmaxReader(pi_f)(obs)
     assert feats["ranges"][0, 5] == 0.0 and feats["activations"][0, 5] == 0.0
     np.testing.assert_allclose(feats["keypoints"][0, 5], [0.0, 0.0], atol=1e-6)
     assert not FT.flat_samples(feats["ranges"]).all()
@@ -539,7 +536,7 @@ def test_reader_matches_the_policy_members_and_recording_refuses_only_vmap(check
     with pytest.raises(RuntimeError, match="vmap"), E.record_soft_argmax(actor.template), torch.no_grad():
         actor(batch)
     actor.batching = "loop"  # the members one by one: every pool call is recorded
-    feats = FT.SoftArgmaxReader(pi_m)(obs)
+    feats = FR.SoftArgmaxReader(pi_m)(obs)
     with E.record_soft_argmax(actor.template) as records, torch.no_grad():
         actor(batch)
     assert len(records) == 2
