@@ -264,8 +264,8 @@ def expand(suite: Suite) -> list:
     """The suite's jobs in dependency order: collect per (task, view or view set), train
     per (task, view or view set, demos, seed), eval per trained policy and evaluation
     condition. A view set's collect job names its env (``env_view`` "multiview",
-    ``base_yaws``); the jobs of ``views`` have neither, so their hashes are what they were
-    before view sets existed."""
+    ``base_yaws``); the jobs of ``views`` have neither, so a suite's view sets leave the
+    hashes of its other jobs (and so their records) as they are."""
     spec = suite.spec
     with open(suite.train_config_path()) as f:
         train_config = json.load(f)
