@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import ctypes
 import json
 import os
@@ -17,8 +18,13 @@ import subprocess
 import sys
 import threading
 
+from mv_bench.benchmark import records
 from mv_bench.benchmark.jobs import Paths, execute
 from mv_bench.benchmark.suite import Job
+
+
+class RunError(Exception):
+    """A run that cannot start as asked (one-line message)."""
 
 
 def _die_with_parent() -> None:
@@ -137,4 +143,4 @@ class RayBackend:
             self.ray.shutdown()
 
 
-__all__ = ["LocalBackend", "RayBackend"]
+__all__ = ["RunError", "LocalBackend", "RayBackend"]

@@ -48,17 +48,13 @@ import sys
 import time
 
 from mv_bench.benchmark import lock, records
-from mv_bench.benchmark.backends import LocalBackend, RayBackend
+from mv_bench.benchmark.backends import LocalBackend, RayBackend, RunError
 from mv_bench.benchmark.jobs import Paths, execute, train_progress
 from mv_bench.benchmark.records import KINDS
 from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
 
 PROG = "mv-bench run"
 BACKENDS = ("local", "ray")
-
-
-class RunError(Exception):
-    """A run that cannot start as asked (one-line message)."""
 
 
 # --------------------------------------------------------------------------------------
