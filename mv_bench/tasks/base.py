@@ -49,6 +49,7 @@ from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
+from mv_bench.tasks.fast_step import FusedStepMixin
 from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, check_yaw_set, sample_base_pose,
                                        sample_base_pose_from_yaws)
 
@@ -80,7 +81,7 @@ class MVArena(Arena):
         super().__init__(os.path.join(ASSETS, "arena.xml"))
 
 
-class MVEnv(ManipulationEnv):
+class MVEnv(FusedStepMixin, ManipulationEnv):
     """Base class of the mv_bench tasks. See the module docstring.
 
     Args:
@@ -100,6 +101,9 @@ class MVEnv(ManipulationEnv):
         has_offscreen_renderer: True (default) renders the base camera every step; False
             drops ``basecam_image`` and ``basecam_depth`` from the observations (state
             replay, e.g. robomimic's playback_dataset without video).
+        fused_substeps: True (default) runs the physics substeps after each policy step
+            in one compiled loop, False on robosuite's Python path; same trajectory
+            (``mv_bench.tasks.fast_step``).
         Other keyword arguments are robosuite's (``seed``, ``use_camera_obs`` and
         ``camera_names`` for extra views, ``has_renderer``, ...).
     """

@@ -1,0 +1,119 @@
+"""The fused substep loop (``mv_bench.tasks.fast_step``) gives robosuite's trajectory bit for
+bit: same MuJoCo state, same observations (images included), same rewards, every task and
+view, over a seeded expert episode; and it steps aside where it must."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mv_bench.experts import make_expert
+from mv_bench.tasks import TASKS, VIEWS, make_env
+
+STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time")
+
+
+def _pair(task, view, **kw):
+    """(reference env on robosuite's per-substep path, fused env), same seed."""
+    return tuple(make_env(task, view=view, seed=3, fused_substeps=f, **kw) for f in (False, True))
+
+
+def _assert_same(ref, fused, obs_ref, obs_fused, where):
+    for f in STATE_FIELDS:
+        a, b = getattr(ref.sim.data, f), getattr(fused.sim.data, f)
+        assert np.array_equal(a, b), f"{where}: {f} differs by {np.abs(np.asarray(a) - np.asarray(b)).max()}"
+    assert obs_ref.keys() == obs_fused.keys()
+    for k in obs_ref:
+        a, b = np.asarray(obs_ref[k]), np.asarray(obs_fused[k])
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {k}"
+        assert a.tobytes() == b.tobytes(), f"{where}: observation {k} differs"
+
+
+def _arm(env):
+    return env.robots[0].part_controllers["right"]
+
+
+@pytest.mark.parametrize("view", VIEWS)
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_expert_episode_is_bit_identical(task, view):
+    ref, fused = _pair(task, view)
+    try:
+        assert ref.fused_step_reason() == "fused_substeps=False"
+        assert fused.fused_step_reason() is None
+        expert = make_expert(ref, np.random.default_rng(11))
+        obs_ref, obs_fused = ref.reset(seed=5), fused.reset(seed=5)
+        _assert_same(ref, fused, obs_ref, obs_fused, "reset")
+        expert.reset(obs_ref)
+        done, t, success = False, 0, False
+        while not done:
+            action, _ = expert.act(obs_ref)
+            obs_ref, r_ref, done, info_ref = ref.step(action)
+            obs_fused, r_fused, done_fused, info_fused = fused.step(action)
+            assert fused.fused_step_reason() is None
+            _assert_same(ref, fused, obs_ref, obs_fused, f"{task}/{view} step {t}")
+            assert (r_ref, done, info_ref) == (r_fused, done_fused, info_fused)
+            success = success or info_ref["success"]
+            t += 1
+        assert success, "the expert's episode should succeed, so that every phase of the task is compared"
+        # the controller state robosuite's code reads at the next policy step
+        a, b = _arm(ref), _arm(fused)
+        for name in ("ref_pos", "ref_ori_mat", "J_full", "joint_pos", "joint_vel", "mass_matrix", "torques",
+                     "origin_pos", "origin_ori", "goal_pos", "goal_ori"):  # fmt: skip
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert a.new_update and b.new_update
+    finally:
+        ref.close()
+        fused.close()
+
+
+def test_singular_arm_substeps_fall_back_to_the_stock_controller():
+    """At the Panda's straight-up pose (all arm joints 0) the task-space inertia is singular:
+    FastOSC gives those substeps to robosuite's pinv-based code, inside the fused loop too."""
+    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
+    try:
+        for env in (ref, fused):
+            env.reset(seed=1)
+            robot = env.robots[0]
+            env.sim.data.qpos[robot._ref_joint_pos_indexes] = 0.0
+            env.sim.data.qvel[:] = 0.0
+            env.sim.forward()
+            robot.part_controllers["right"].update(force=True)
+        action = np.zeros(ref.action_dim)
+        for t in range(3):
+            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+        assert getattr(_arm(fused), "fast_fallbacks", 0) == getattr(_arm(ref), "fast_fallbacks", 0) > 0
+    finally:
+        ref.close()
+        fused.close()
+
+
+def test_steps_run_through_the_bindings_when_memory_use_is_high():
+    """Past half of MjData's arena in peak use, a MuJoCo error could happen inside the
+    compiled loop, where the bindings cannot turn it into ``mujoco.FatalError``: such steps
+    run on robosuite's path."""
+    ref, fused = _pair("door", "fixed", has_offscreen_renderer=False)
+    try:
+        for env in (ref, fused):
+            env.reset(seed=2)
+        fused.sim.data._data.maxuse_arena = fused.sim.data._data.narena
+        assert "arena" in fused.fused_step_reason()
+        action = np.full(ref.action_dim, 0.3)
+        for t in range(2):
+            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+        assert "arena" in fused.fused_step_reason()
+    finally:
+        ref.close()
+        fused.close()
+
+
+def test_terminated_episode_raises_as_robosuite():
+    env = make_env("lift", view="fixed", seed=0, has_offscreen_renderer=False, horizon=1)
+    try:
+        env.reset(seed=0)
+        _, _, done, _ = env.step(np.zeros(env.action_dim))
+        assert done
+        with pytest.raises(ValueError, match="terminated episode"):
+            env.step(np.zeros(env.action_dim))
+    finally:
+        env.close()
