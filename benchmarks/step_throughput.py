@@ -8,15 +8,24 @@ camera's 64x48 RGB-D image every step). Both take uniform random actions in [-1,
 
     python benchmarks/step_throughput.py [--steps 200] [--tasks lift door ...]
 
-Prints one line per task: its rate, the baseline's in the same rounds, and the median
-ratio. Target: ratio >= 10.
+The floor. Alongside each of our control steps, on the same state, the script times what
+no step can avoid: the physics alone (``mj_step`` x the substeps of a control step, on a
+copy of the env's MjData, the controls held) and the base camera's render and readback
+alone (``_render_basecam_raw``: poses, scene update, render, one RGB-D readback). The
+floor is their sum; our step is reported as a multiple of it.
+
+Prints one line per task: its rate, the baseline's in the same rounds, the median ratio,
+then the floor's parts (ms per control step) and our step as a multiple of the floor.
+Targets: ratio >= 25, floor multiple <= 1.5.
 """
 import argparse
+import copy
 import os
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import robosuite  # noqa: E402
 
@@ -44,6 +53,32 @@ class Stepper:
                 self.env.reset()
         return steps / (time.perf_counter() - start)
 
+    def rate_and_floor(self, steps: int):
+        """(steps/s, median s per step, median physics-only s, median render-only s): each of
+        ``steps`` control steps timed alone (with the reset, when it ends an episode), then
+        the floor's parts on the state it left."""
+        env = self.env
+        env.sim._render_context_offscreen.gl_ctx.make_current()
+        m, substeps = env.sim.model._model, int(env.control_timestep / env.model_timestep)
+        width, height = env.camera_metadata()["width"], env.camera_metadata()["height"]
+        step_s, physics_s, render_s = [], [], []
+        for _ in range(steps):
+            start = time.perf_counter()
+            _, _, done, _ = env.step(self.rng.uniform(self.low, self.high))
+            step_s.append(time.perf_counter() - start)
+            scratch = copy.copy(env.sim.data._data)
+            start = time.perf_counter()
+            mujoco.mj_step(m, scratch, nstep=substeps)
+            physics_s.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            env._render_basecam_raw(width, height, depth=True)
+            render_s.append(time.perf_counter() - start)
+            if done:
+                start = time.perf_counter()
+                env.reset()
+                step_s[-1] += time.perf_counter() - start  # a rollout's cost, as in rate()
+        return 1.0 / float(np.mean(step_s)), float(np.median(step_s)), float(np.median(physics_s)), float(np.median(render_s))
+
 
 def stock_door():
     return robosuite.make(
@@ -62,17 +97,25 @@ def main():
 
     # The baseline and each task are measured in alternating rounds, and the ratio is the
     # median of the per-round ratios, so that load from other processes on a shared
-    # machine affects both sides of each ratio alike.
+    # machine affects both sides of each ratio alike; the floor's parts are timed step by
+    # step alongside ours, for the same reason.
     baseline = Stepper(stock_door())
     base_steps = max(args.steps // 10, 5)
     for task in args.tasks:
         ours = Stepper(make_env(task, view="multiview", seed=0))
-        pairs = [(baseline.rate(base_steps), ours.rate(args.steps // args.rounds)) for _ in range(args.rounds)]
+        ours.rate(5)  # warm-up (compiled kernels loaded, first renders)
+        rounds = []
+        for _ in range(args.rounds):
+            base = baseline.rate(base_steps)
+            rounds.append((base, *ours.rate_and_floor(args.steps // args.rounds)))
         ours.env.close()
-        base_rate = float(np.median([b for b, _ in pairs]))
-        rate = float(np.median([o for _, o in pairs]))
-        ratio = float(np.median([o / b for b, o in pairs]))
-        print(f"{task:16s} multiview {rate:7.1f} steps/s | robosuite Door/Panda RGB-D {base_rate:5.1f} steps/s | ratio {ratio:5.1f}x")
+        base_rate, rate, step_s, physics_s, render_s = (float(np.median(col)) for col in zip(*rounds))
+        ratio = float(np.median([r[1] / r[0] for r in rounds]))
+        multiple = float(np.median([r[2] / (r[3] + r[4]) for r in rounds]))
+        print(f"{task:16s} multiview {rate:7.1f} steps/s | robosuite Door/Panda RGB-D {base_rate:5.1f} steps/s | "
+              f"ratio {ratio:5.1f}x | floor: physics {1e3 * physics_s:5.2f} + render {1e3 * render_s:5.2f} "
+              f"= {1e3 * (physics_s + render_s):5.2f} ms, step {1e3 * step_s:5.2f} ms = {multiple:4.2f}x floor",
+              flush=True)
     baseline.env.close()
 
 
