@@ -14,8 +14,10 @@ copy of the env's MjData, the controls held) and the base camera's render and re
 alone (``_render_basecam_raw``: poses, scene update, render, one RGB-D readback). The
 floor is their sum; our step is reported as a multiple of it.
 
-Prints one line per task: its rate, the baseline's in the same rounds, the median ratio,
-then the floor's parts (ms per control step) and our step as a multiple of the floor.
+Prints two lines per task, one per clock (wall time; this process's CPU time, all threads,
+which load from other processes barely changes): its rate, the baseline's in the same
+rounds, the median ratio, then the floor's parts (median ms per control step) and our
+step as a multiple of the floor.
 Targets: ratio >= 25, floor multiple <= 1.5.
 """
 import argparse
@@ -33,51 +35,62 @@ import mv_bench  # noqa: E402,F401  (registers the robot and tasks)
 from mv_bench.tasks import TASKS, make_env  # noqa: E402
 
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def _clocks():
+    return np.array([clock() for clock in CLOCKS.values()])
+
+
 class Stepper:
     """Steps an env with uniform random actions in [-1, 1], resetting at episode ends
-    (resets are counted: they are part of what a rollout costs)."""
+    (resets are counted: they are part of what a rollout costs). Every time is taken on
+    two clocks: wall time, and this process's CPU time (all its threads: the renderer's
+    too), which other processes on a busy machine barely change."""
 
     def __init__(self, env, seed=0):
         self.env, self.rng = env, np.random.default_rng(seed)
         self.low, self.high = env.action_spec
         env.reset()
 
-    def rate(self, steps: int) -> float:
+    def rate(self, steps: int) -> np.ndarray:
+        """Steps per second over ``steps`` steps, per clock."""
         # robosuite makes an env's GL context current only when it creates it; with two
         # envs in one process, the stock one would otherwise render in the other's context
         self.env.sim._render_context_offscreen.gl_ctx.make_current()
-        start = time.perf_counter()
+        start = _clocks()
         for _ in range(steps):
             _, _, done, _ = self.env.step(self.rng.uniform(self.low, self.high))
             if done:
                 self.env.reset()
-        return steps / (time.perf_counter() - start)
+        return steps / (_clocks() - start)
 
-    def rate_and_floor(self, steps: int):
-        """(steps/s, median s per step, median physics-only s, median render-only s): each of
-        ``steps`` control steps timed alone (with the reset, when it ends an episode), then
-        the floor's parts on the state it left."""
+    def rate_and_floor(self, steps: int) -> np.ndarray:
+        """Rows steps/s, median s per step, median physics-only s, median render-only s;
+        one column per clock. Each of ``steps`` control steps is timed alone (with the
+        reset, when it ends an episode), then the floor's parts on the state it left."""
         env = self.env
         env.sim._render_context_offscreen.gl_ctx.make_current()
         m, substeps = env.sim.model._model, int(env.control_timestep / env.model_timestep)
         width, height = env.camera_metadata()["width"], env.camera_metadata()["height"]
         step_s, physics_s, render_s = [], [], []
         for _ in range(steps):
-            start = time.perf_counter()
+            start = _clocks()
             _, _, done, _ = env.step(self.rng.uniform(self.low, self.high))
-            step_s.append(time.perf_counter() - start)
+            step_s.append(_clocks() - start)
             scratch = copy.copy(env.sim.data._data)
-            start = time.perf_counter()
+            start = _clocks()
             mujoco.mj_step(m, scratch, nstep=substeps)
-            physics_s.append(time.perf_counter() - start)
-            start = time.perf_counter()
+            physics_s.append(_clocks() - start)
+            start = _clocks()
             env._render_basecam_raw(width, height, depth=True)
-            render_s.append(time.perf_counter() - start)
+            render_s.append(_clocks() - start)
             if done:
-                start = time.perf_counter()
+                start = _clocks()
                 env.reset()
-                step_s[-1] += time.perf_counter() - start  # a rollout's cost, as in rate()
-        return 1.0 / float(np.mean(step_s)), float(np.median(step_s)), float(np.median(physics_s)), float(np.median(render_s))
+                step_s[-1] = step_s[-1] + _clocks() - start  # a rollout's cost, as in rate()
+        return np.array([1.0 / np.mean(step_s, axis=0), np.median(step_s, axis=0), np.median(physics_s, axis=0),
+                         np.median(render_s, axis=0)])
 
 
 def stock_door():
@@ -107,15 +120,17 @@ def main():
         rounds = []
         for _ in range(args.rounds):
             base = baseline.rate(base_steps)
-            rounds.append((base, *ours.rate_and_floor(args.steps // args.rounds)))
+            rounds.append(np.vstack([base, ours.rate_and_floor(args.steps // args.rounds)]))
         ours.env.close()
-        base_rate, rate, step_s, physics_s, render_s = (float(np.median(col)) for col in zip(*rounds))
-        ratio = float(np.median([r[1] / r[0] for r in rounds]))
-        multiple = float(np.median([r[2] / (r[3] + r[4]) for r in rounds]))
-        print(f"{task:16s} multiview {rate:7.1f} steps/s | robosuite Door/Panda RGB-D {base_rate:5.1f} steps/s | "
-              f"ratio {ratio:5.1f}x | floor: physics {1e3 * physics_s:5.2f} + render {1e3 * render_s:5.2f} "
-              f"= {1e3 * (physics_s + render_s):5.2f} ms, step {1e3 * step_s:5.2f} ms = {multiple:4.2f}x floor",
-              flush=True)
+        rounds = np.array(rounds)  # (round, [base rate, rate, step, physics, render], clock)
+        base_rate, rate, step_s, physics_s, render_s = np.median(rounds, axis=0)
+        ratio = np.median(rounds[:, 1] / rounds[:, 0], axis=0)
+        multiple = np.median(rounds[:, 2] / (rounds[:, 3] + rounds[:, 4]), axis=0)
+        for c, clock in enumerate(CLOCKS):
+            print(f"{task:16s} {clock:4s} multiview {rate[c]:7.1f} steps/s | robosuite Door/Panda RGB-D "
+                  f"{base_rate[c]:5.1f} steps/s | ratio {ratio[c]:5.1f}x | floor: physics {1e3 * physics_s[c]:5.2f} "
+                  f"+ render {1e3 * render_s[c]:5.2f} = {1e3 * (physics_s[c] + render_s[c]):5.2f} ms, "
+                  f"step {1e3 * step_s[c]:5.2f} ms = {multiple[c]:4.2f}x floor", flush=True)
     baseline.env.close()
 
 
