@@ -22,9 +22,11 @@ quickstart: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-## bench: the speed benchmarks (env steps against stock robosuite; evaluation, 1 vs 2 workers;
-## the batched ensemble's training against five separate networks)
+## bench: the speed benchmarks (env steps against stock robosuite and against the floor of
+## physics plus rendering; the render settings and meshes; evaluation, 1 vs 2 workers; the
+## batched ensemble's training against five separate networks)
 bench: $(VENV)/.installed
 	$(PY) benchmarks/step_throughput.py
+	$(PY) benchmarks/render_speed.py --quick
 	$(PY) benchmarks/eval_throughput.py
 	$(PY) benchmarks/train_throughput.py

@@ -1,66 +1,46 @@
-"""FastOSC computes the stock OSC's torques, and its install hooks stay per robot."""
+"""FastOSC computes the stock OSC's torques, in mv_bench's envs (MVPandaRobot loads it) and
+on its own; robots it is not installed on keep robosuite's controller."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import robosuite
-from robosuite.controllers import load_composite_controller_config
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
-from robosuite.models.robots.manipulators.panda_robot import Panda
-from robosuite.robots import ROBOT_CLASS_MAPPING
-from robosuite.robots.fixed_base_robot import FixedBaseRobot
 from robosuite.utils.traj_utils import LinearInterpolator
 
-from mv_bench.robots import fast_osc
-from mv_bench.robots.fast_osc import (
-    FastOSC,
-    FastOSCRobotMixin,
-    _chol,
-    is_fast_osc,
-    use_fast_osc,
-    use_fast_osc_env,
-)
+from mv_bench.robots import fast_osc, mv_panda
+from mv_bench.robots.fast_osc import FastOSC, _chol, is_fast_osc, use_fast_osc
+from mv_bench.tasks import make_env
 
 RTOL = 1e-9  # torque agreement, relative to the largest stock torque component
 QPOS_TOL = 1e-8  # closed-loop trajectory agreement
 
 
-def _make(env_name="Lift", robots="Panda", seed=7, **kw):
-    kw.setdefault("has_renderer", False)
-    kw.setdefault("has_offscreen_renderer", False)
-    kw.setdefault("use_camera_obs", False)
-    kw.setdefault("control_freq", 10)
-    return robosuite.make(env_name, robots=robots, seed=seed, **kw)
+def _make(task="lift", seed=7):
+    return make_env(task, view="multiview", seed=seed, has_offscreen_renderer=False)
 
 
 def _arm(env, i=0):
     return env.robots[i].composite_controller.part_controllers["right"]
 
 
+def _reset_stock(env, monkeypatch, **kw):
+    """``env.reset`` with MVPandaRobot's controller reload left stock (no FastOSC)."""
+    with monkeypatch.context() as m:
+        m.setattr(mv_panda, "use_fast_osc", lambda robot: robot)
+        return env.reset(**kw)
+
+
 @pytest.fixture(scope="module")
 def lift_pair():
-    """(stock env, FastOSC env), same seed -> same initial state."""
-    stock = _make()
-    fast = use_fast_osc_env(_make())
-    stock.reset()
+    """(MVLift whose arm runs robosuite's OSC, MVLift as shipped), same seed -> same state.
+    The arm's base frame rides on MVPanda's planar base joints."""
+    stock, fast = _make(), _make()
+    with pytest.MonkeyPatch.context() as m:
+        _reset_stock(stock, m)
     fast.reset()
+    assert type(_arm(stock)) is OperationalSpaceController and is_fast_osc(_arm(fast))
     return stock, fast
-
-
-@pytest.fixture(scope="module")
-def base_pair():
-    """Stack with the Panda on robosuite's NullMobileBase (x, y slides + yaw hinge with
-    velocity servos): the arm's base frame moves under the controller."""
-    stock = _make("Stack", base_types="NullMobileBase")
-    fast = use_fast_osc_env(_make("Stack", base_types="NullMobileBase"))
-    stock.reset()
-    fast.reset()
-    return stock, fast
-
-
-def _base_actuators(env):
-    m = env.sim.model
-    return [i for i in range(m.nu) if "mobile" in m.actuator_id2name(i)]
 
 
 # --------------------------------------------------------------------------------------
@@ -134,7 +114,7 @@ def test_torques_match_stock_random_states(lift_pair):
     env = lift_pair[0]
     stock, fast = _controller_pair(env)
     assert is_fast_osc(fast) and fast.fast_path_reason is None
-    assert not fast._base_moving
+    assert fast._base_moving  # MVPanda's arm rides on planar base joints: the base-velocity term is live
     worst = _compare_many(env, stock, fast, np.random.default_rng(0), n_states=60)
     assert worst < RTOL
 
@@ -154,14 +134,6 @@ def test_torques_match_stock_other_configs(lift_pair, overrides):
     stock, fast = _controller_pair(env, **overrides)
     assert is_fast_osc(fast)
     _compare_many(env, stock, fast, np.random.default_rng(1), n_states=10)
-
-
-def test_torques_match_stock_moving_base(base_pair):
-    env = base_pair[0]
-    stock, fast = _controller_pair(env)
-    assert is_fast_osc(fast) and fast._base_moving
-    # random qvel includes the base joints, so the base-site velocity term is exercised
-    _compare_many(env, stock, fast, np.random.default_rng(2), n_states=30)
 
 
 def test_singular_fallback_uses_stock_code(lift_pair, monkeypatch):
@@ -186,31 +158,27 @@ def test_interpolators_fall_back_to_stock(lift_pair):
         io.set_states(dim=3, ori="euler")
         return {"interpolator_pos": ip, "interpolator_ori": io}
 
-    params = dict(robot.part_controller_config["right"], control_ori=True)
+    params = dict(robot.part_controller_config["right"])
+    params["control_ori"] = params.get("type", "OSC_POSE") == "OSC_POSE"
     stock = OperationalSpaceController(**params, **interps())
     fast = FastOSC(**params, **interps())
     assert not is_fast_osc(fast) and fast.fast_path_reason == "interpolators"
     _set_origin(env, (stock, fast))
     for c in (stock, fast):
         c.reset_goal()
-        c.set_goal(np.full(6, 0.3))
+        c.set_goal(np.full(stock.control_dim, 0.3))
     np.testing.assert_array_equal(fast.run_controller(), stock.run_controller())
 
 
 # --------------------------------------------------------------------------------------
 # (b) closed loop: same trajectory
 # --------------------------------------------------------------------------------------
-def _rollout_compare(stock_env, fast_env, n_actions, rng, base_cmd=False):
+def _rollout_compare(stock_env, fast_env, n_actions, rng):
     np.testing.assert_array_equal(fast_env.sim.get_state().flatten(), stock_env.sim.get_state().flatten())
     low, high = stock_env.action_spec
-    base_act = _base_actuators(stock_env) if base_cmd else []
     worst = 0.0
     for _ in range(n_actions):
         a = rng.uniform(low, high)
-        if base_act:
-            cmd = np.array([0.8, -0.6, 1.0])[: len(base_act)] * rng.uniform(0.5, 1.0, len(base_act))
-            stock_env.sim.data.ctrl[base_act] = cmd
-            fast_env.sim.data.ctrl[base_act] = cmd
         stock_env.step(a)
         fast_env.step(a)
         d = np.abs(fast_env.sim.data.qpos - stock_env.sim.data.qpos).max()
@@ -220,117 +188,56 @@ def _rollout_compare(stock_env, fast_env, n_actions, rng, base_cmd=False):
     return worst
 
 
-def test_closed_loop_trajectory_matches_and_survives_resets(lift_pair):
+@pytest.mark.parametrize("fused", [True, False], ids=["fused_substeps", "robosuite_substeps"])
+def test_closed_loop_trajectory_matches_and_survives_resets(lift_pair, monkeypatch, fused):
+    """MVPandaRobot reloads its controllers at every reset (mv_bench's soft reset) and gets
+    FastOSC again each time; the env steps with the fused substep loop or robosuite's."""
     stock_env, fast_env = lift_pair
+    fast_env.fused_substeps = fused
     rng = np.random.default_rng(4)
-    for env in (stock_env, fast_env):  # fresh, identical states (same seeds, same history)
-        env.reset()
-    assert type(_arm(fast_env)) is FastOSC and type(_arm(stock_env)) is OperationalSpaceController
-    _rollout_compare(stock_env, fast_env, 30, rng)
-
-    # hard reset (robosuite's default): Robot objects are re-created, controllers reloaded
-    old_robot = fast_env.robots[0]
-    stock_env.reset()
-    fast_env.reset()
-    assert fast_env.robots[0] is not old_robot
-    assert is_fast_osc(_arm(fast_env)) and type(_arm(stock_env)) is OperationalSpaceController
-    _rollout_compare(stock_env, fast_env, 5, rng)
-
-    # soft reset: same Robot objects, controllers reloaded in Robot.reset -> _load_controller
-    for env in (stock_env, fast_env):
-        env.hard_reset = False
     try:
-        robot = fast_env.robots[0]
-        old_ctrl = _arm(fast_env)
-        stock_env.reset()
-        fast_env.reset()
-        assert fast_env.robots[0] is robot and _arm(fast_env) is not old_ctrl
-        assert is_fast_osc(_arm(fast_env)) and type(_arm(stock_env)) is OperationalSpaceController
-        _rollout_compare(stock_env, fast_env, 5, rng)
+        for seed in (1, 2):
+            old_ctrl = _arm(fast_env)
+            _reset_stock(stock_env, monkeypatch, seed=seed)
+            fast_env.reset(seed=seed)
+            assert _arm(fast_env) is not old_ctrl
+            assert is_fast_osc(_arm(fast_env)) and type(_arm(stock_env)) is OperationalSpaceController
+            assert stock_env.fused_step_reason() is not None  # a stock arm runs robosuite's substeps
+            assert (fast_env.fused_step_reason() is None) == fused
+            _rollout_compare(stock_env, fast_env, 15, rng)
     finally:
-        for env in (stock_env, fast_env):
-            env.hard_reset = True
-
-
-def test_closed_loop_moving_base(base_pair):
-    stock_env, fast_env = base_pair
-    rng = np.random.default_rng(5)
-    for env in (stock_env, fast_env):
-        env.reset()
-    m = stock_env.sim.model
-    base_qpos = [m.get_joint_qpos_addr(m.joint_id2name(j)) for j in range(m.njnt) if "joint_mobile" in m.joint_id2name(j)]
-    assert len(base_qpos) == 3
-    q0 = stock_env.sim.data.qpos[base_qpos].copy()
-    _rollout_compare(stock_env, fast_env, 30, rng, base_cmd=True)
-    assert np.abs(stock_env.sim.data.qpos[base_qpos] - q0).max() > 0.05  # the base did move
+        fast_env.fused_substeps = True
 
 
 # --------------------------------------------------------------------------------------
-# (c) hooks are per robot
+# (c) installing is per robot
 # --------------------------------------------------------------------------------------
-def test_hook_leaves_other_robots_stock(lift_pair):
+def test_stock_robots_keep_stock_controllers(lift_pair):
     stock_env, fast_env = lift_pair
-    # the stock env, made in the same process, is untouched
-    comp = stock_env.robots[0].composite_controller
-    assert type(_arm(stock_env)) is OperationalSpaceController
-    assert "update_state" not in comp.__dict__
-    assert "_load_controller" not in stock_env.robots[0].__dict__
-    assert "_load_robots" not in stock_env.__dict__
-    # a new env after hooking another one is stock
-    env = _make("TwoArmLift", robots=["Panda", "Panda"], env_configuration="parallel")
+    # a robosuite env made in the same process as mv_bench's envs is stock
+    env = robosuite.make("TwoArmLift", robots=["Panda", "Panda"], env_configuration="parallel", seed=0,
+                         has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
     try:
         assert all(type(_arm(env, i)) is OperationalSpaceController for i in (0, 1))
-        use_fast_osc_env(env, robots=[0])
-        for _ in range(2):  # before and after a (hard) reset
-            assert is_fast_osc(_arm(env, 0))
-            assert type(_arm(env, 1)) is OperationalSpaceController
-            assert "update_state" not in env.robots[1].composite_controller.__dict__
-            env.step(np.zeros(env.action_dim))
-            env.reset()
-        # the instance-level hook alone, on one robot
-        use_fast_osc(env.robots[1])
-        assert is_fast_osc(_arm(env, 1))
-        use_fast_osc(env.robots[1])  # idempotent
-        env.robots[1].reset()
-        assert is_fast_osc(_arm(env, 1))
+        assert "update_state" not in env.robots[0].composite_controller.__dict__
+        use_fast_osc(env.robots[0])
+        use_fast_osc(env.robots[0])  # idempotent
+        assert is_fast_osc(_arm(env, 0)) and type(_arm(env, 1)) is OperationalSpaceController
+        assert "update_state" not in env.robots[1].composite_controller.__dict__
+        env.step(np.zeros(env.action_dim))
     finally:
         env.close()
-    assert type(_arm(stock_env)) is OperationalSpaceController
+    assert type(_arm(stock_env)) is OperationalSpaceController and is_fast_osc(_arm(fast_env))
 
 
-class FastOSCTestPanda(Panda):
-    """Same model as robosuite's Panda, registered under another name for the mixin test."""
-
-
-class _MixinPandaRobot(FastOSCRobotMixin, FixedBaseRobot):
-    pass
-
-
-def test_robot_mixin_survives_resets_and_matches_stock(lift_pair):
-    ROBOT_CLASS_MAPPING["FastOSCTestPanda"] = _MixinPandaRobot
-    env = _make(robots="FastOSCTestPanda", controller_configs=load_composite_controller_config(robot="Panda"))
-    stock = _make()
-    try:
-        for _ in range(2):
-            env.reset()
-            stock.reset()
-            assert isinstance(env.robots[0], _MixinPandaRobot)
-            assert is_fast_osc(_arm(env)) and type(_arm(stock)) is OperationalSpaceController
-            _rollout_compare(stock, env, 5, np.random.default_rng(6))
-    finally:
-        env.close()
-        stock.close()
-        ROBOT_CLASS_MAPPING.pop("FastOSCTestPanda", None)
-
-
-def test_deepcopy_of_fast_env_keeps_working(lift_pair):
+def test_deepcopy_of_fast_env_keeps_working(lift_pair, monkeypatch):
     """copy.deepcopy(env) (robosuite supports it) must not detach FastOSC's buffer views or
     leave it reading the original env's MjData."""
     import copy
 
     stock_env, fast_env = lift_pair
-    for env in (stock_env, fast_env):
-        env.reset()
+    _reset_stock(stock_env, monkeypatch, seed=3)
+    fast_env.reset(seed=3)
     clone = copy.deepcopy(fast_env)
     assert clone.sim is not fast_env.sim
     ctrl = _arm(clone)
@@ -343,7 +250,7 @@ def test_deepcopy_of_fast_env_keeps_working(lift_pair):
         clone.step(a)
         assert np.abs(clone.sim.data.qpos - stock_env.sim.data.qpos).max() < QPOS_TOL
     assert _arm(clone)._d is clone.sim.data._data
-    clone.reset()  # the copied hooks act on the copy
+    clone.reset()  # the copy's controllers are reloaded on the copy
     assert is_fast_osc(_arm(clone)) and _arm(fast_env) is not _arm(clone)
     assert np.abs(fast_env.sim.data.qpos - stock_env.sim.data.qpos).max() > 0  # original untouched
     clone.close()

@@ -18,7 +18,7 @@ SVD ``pinv``\\ s, an explicit 7x7 nullspace matrix, and a dozen small ``np.array
   forming ``Jbar`` and the nullspace matrix.
 
 The maths is robosuite's, term for term (see ``run_controller``); results agree with the
-stock controller to rounding (worst 5e-13 relative over 200 random Panda states). Where
+stock controller to rounding (tests/test_fast_osc.py bounds the difference). Where
 the stock controller's ``pinv`` could differ from an inverse -- a numerically singular
 mass matrix or task-space inertia -- FastOSC hands that substep to the stock code.
 
@@ -38,23 +38,16 @@ subtracted from the end-effector velocity as in the stock code). ``use_fast_osc`
 replaces that composite's ``update_state`` on the same robot with an equivalent that caches
 the site ids instead of looking names up twice per substep.
 
-Installing (per robot, never global; a stock robot in the same process keeps stock
-controllers):
-
-* ``use_fast_osc(robot)``: converts the robot's loaded stock OSC arm controllers now and
-  wraps *this instance's* ``_load_controller`` so that every later reload (robosuite reloads
-  controllers in ``Robot.reset``, i.e. on every ``env.reset()``) is converted too. It may
-  also be called from a robot subclass's own ``_load_controller`` after ``super()``.
-* ``FastOSCRobotMixin``: ``class MyRobot(FastOSCRobotMixin, FixedBaseRobot)`` does the same
-  at class level.
-* ``use_fast_osc_env(env, robots=None)``: for robots of stock classes inside an env. With
-  ``hard_reset=True`` (robosuite's default) ``env.reset()`` re-creates the Robot objects,
-  so this wraps the env's ``_load_robots`` and re-applies ``use_fast_osc`` to the new ones.
+Installing: ``use_fast_osc(robot)`` converts one robot's loaded stock OSC arm controllers
+(never globally: a stock robot in the same process keeps stock controllers).
+``MVPandaRobot`` calls it from its ``_load_controller``, so every controller (re)load, e.g.
+in ``Robot.reset``, gets FastOSC again. In mv_bench's envs the substeps after a policy step
+call this module's kernels from ``mv_bench.tasks.fast_step``'s compiled loop instead of
+``update``/``run_controller``; the state they leave is the same.
 """
 from __future__ import annotations
 
 import logging
-import types
 
 import mujoco
 import numba
@@ -62,14 +55,7 @@ import numpy as np
 from robosuite.controllers.composite.composite_controller import CompositeController
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 
-__all__ = [
-    "FastOSC",
-    "FastOSCRobotMixin",
-    "convert_arm_controllers",
-    "use_fast_osc",
-    "use_fast_osc_env",
-    "is_fast_osc",
-]
+__all__ = ["FastOSC", "use_fast_osc", "is_fast_osc"]
 
 logger = logging.getLogger(__name__)
 
@@ -613,92 +599,25 @@ def _patch_composite(composite) -> bool:
 
 
 # --------------------------------------------------------------------------------------
-# Install hooks
+# Installing
 # --------------------------------------------------------------------------------------
-def convert_arm_controllers(robot, patch_composite: bool = True) -> list:
+def use_fast_osc(robot):
     """Replace ``robot``'s currently loaded stock OSC arm controllers by FastOSC (same
-    state). Other controller types, and subclasses of the OSC, are left as they are.
-    Returns the arms converted or already fast."""
+    state) and give its composite controller the cached base-pose update. Other controller
+    types, and subclasses of the OSC, are left as they are. Idempotent. Robots whose
+    ``_load_controller`` calls it after ``super()`` (``MVPandaRobot``) use FastOSC after every
+    controller (re)load. Returns ``robot``."""
     composite = getattr(robot, "composite_controller", None)
     if composite is None:
-        return []
-    done = []
+        return robot
+    converted = False
     for arm in robot.arms:
         ctrl = composite.part_controllers.get(arm)
         if type(ctrl) is OperationalSpaceController:
             composite.part_controllers[arm] = FastOSC.from_controller(ctrl)
-            done.append(arm)
+            converted = True
         elif isinstance(ctrl, FastOSC):
-            done.append(arm)
-    if done and patch_composite:
+            converted = True
+    if converted:
         _patch_composite(composite)
-    return done
-
-
-def _hooked_load_controller(self):
-    """Instance-level ``_load_controller`` installed by ``use_fast_osc`` (a bound method,
-    so copies of the robot rebind it to themselves)."""
-    inner = self.__dict__.get("_fast_osc_inner_load_controller")
-    if inner is not None:
-        inner()
-    else:
-        type(self)._load_controller(self)
-    convert_arm_controllers(self, patch_composite=self._fast_osc_patch_composite)
-
-
-def use_fast_osc(robot, patch_composite: bool = True):
-    """Use FastOSC for this robot instance's OSC arm controllers, now and after every
-    controller reload (``Robot.reset`` -> ``_load_controller``). Idempotent; other robots
-    are untouched. Safe to call from a robot subclass's ``_load_controller`` after super().
-    Returns ``robot``."""
-    robot._fast_osc_patch_composite = patch_composite
-    current = robot.__dict__.get("_load_controller")
-    if getattr(current, "__func__", None) is not _hooked_load_controller:
-        if current is not None:  # someone else's instance-level override: keep it inside
-            robot._fast_osc_inner_load_controller = current
-        robot._load_controller = types.MethodType(_hooked_load_controller, robot)
-    convert_arm_controllers(robot, patch_composite=patch_composite)
     return robot
-
-
-class FastOSCRobotMixin:
-    """Robot-class mixin: ``class MyRobot(FastOSCRobotMixin, FixedBaseRobot)``. Every
-    controller load of every instance converts stock OSC arm controllers to FastOSC."""
-
-    fast_osc_patch_composite = True
-
-    def _load_controller(self):
-        super()._load_controller()
-        convert_arm_controllers(self, patch_composite=self.fast_osc_patch_composite)
-
-
-def _apply_to_env_robots(env):
-    indices = env._fast_osc_robot_indices
-    for i, robot in enumerate(env.robots):
-        if robot is not None and (indices is None or i in indices):
-            use_fast_osc(robot, patch_composite=env._fast_osc_patch_composite)
-
-
-def _hooked_load_robots(self):
-    """Instance-level ``_load_robots`` installed by ``use_fast_osc_env``."""
-    inner = self.__dict__.get("_fast_osc_inner_load_robots")
-    if inner is not None:
-        inner()
-    else:
-        type(self)._load_robots(self)
-    _apply_to_env_robots(self)
-
-
-def use_fast_osc_env(env, robots=None, patch_composite: bool = True):
-    """Apply ``use_fast_osc`` to robots of ``env`` (indices in ``robots``; all if None) and
-    again to the Robot objects that a hard reset re-creates (wraps this env instance's
-    ``_load_robots``). Returns ``env``."""
-    env._fast_osc_robot_indices = None if robots is None else [int(i) for i in robots]
-    env._fast_osc_patch_composite = patch_composite
-    current = env.__dict__.get("_load_robots")
-    if getattr(current, "__func__", None) is not _hooked_load_robots:
-        if current is not None:
-            env._fast_osc_inner_load_robots = current
-        env._load_robots = types.MethodType(_hooked_load_robots, env)
-    _apply_to_env_robots(env)
-    return env
