@@ -117,3 +117,34 @@ def test_terminated_episode_raises_as_robosuite():
             env.step(np.zeros(env.action_dim))
     finally:
         env.close()
+
+
+def test_rgbd_is_one_render_and_one_readback_into_an_image_sized_buffer(monkeypatch):
+    """A policy image is one ``mjr_render`` and one ``mjr_readPixels`` that reads RGB and
+    depth together, from an offscreen buffer the size of the image (no second pass, no
+    larger buffer to read from)."""
+    import mujoco
+
+    env = make_env("door", view="multiview", seed=0)
+    try:
+        env.reset(seed=0)
+        calls = []
+
+        def counting(name, real):
+            def call(*args, **kwargs):
+                calls.append((name, kwargs))
+                return real(*args, **kwargs)
+
+            return call
+
+        for name in ("mjr_render", "mjr_readPixels"):
+            monkeypatch.setattr(mujoco, name, counting(name, getattr(mujoco, name)))
+        obs = env.step(np.zeros(env.action_dim))[0]
+        assert [c[0] for c in calls] == ["mjr_render", "mjr_readPixels"]
+        read = calls[1][1]
+        assert read["rgb"].shape == (48, 64, 3) and read["depth"].shape == (48, 64)
+        con = env.sim._render_context_offscreen.con
+        assert (con.offWidth, con.offHeight) == (64, 48)
+        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_depth"].shape == (48, 64, 1)
+    finally:
+        env.close()
