@@ -8,19 +8,12 @@ import numpy as np
 
 from mv_bench.experts.base import DARTNoise, Expert
 from mv_bench.tasks import env_name
-
-#: robosuite env name -> "module:Class" of its expert (imported on first use)
-EXPERTS = {
-    "MVLift": "mv_bench.experts.lift:LiftExpert",
-    "MVStack": "mv_bench.experts.stack:StackExpert",
-    "MVDoor": "mv_bench.experts.door:DoorExpert",
-    "MVDrawer": "mv_bench.experts.drawer:DrawerExpert",
-    "MVPickAndInsert": "mv_bench.experts.pick_and_insert:PickAndInsertExpert",
-}
+from mv_bench.tasks.registry import EXPERTS  # robosuite env name -> "module:Class", from each task's ``expert``
 
 
 class NoExpertError(ValueError):
-    """A task without a scripted expert in :data:`EXPERTS` (message is one line)."""
+    """A task without a scripted expert in :data:`EXPERTS`, i.e. whose class declares no
+    ``expert`` (message is one line)."""
 
 
 def expert_class(task: str) -> type:
@@ -28,7 +21,7 @@ def expert_class(task: str) -> type:
     when :data:`EXPERTS` has none."""
     name = env_name(task)
     if name not in EXPERTS:
-        raise NoExpertError(f"no scripted expert for {name}: add it to EXPERTS in mv_bench/experts/__init__.py "
+        raise NoExpertError(f"no scripted expert for {name}: add it to EXPERTS by declaring expert = 'module:Class' on the task class "
                             f"(experts exist for: {', '.join(sorted(EXPERTS))})")
     module, cls = EXPERTS[name].split(":")
     return getattr(importlib.import_module(module), cls)

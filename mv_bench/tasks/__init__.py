@@ -4,20 +4,15 @@ Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
 from mv_bench.tasks.base import POLICY_KEYS, VIEWS, MVEnv, NonFiniteActionError
-from mv_bench.tasks.door import MVDoor
-from mv_bench.tasks.drawer import MVDrawer
-from mv_bench.tasks.lift import MVLift
-from mv_bench.tasks.pick_and_insert import MVPickAndInsert
-from mv_bench.tasks.stack import MVStack
+from mv_bench.tasks.registry import TASKS
 
-#: short task name (CLI, configs) -> robosuite env name
-TASKS = {
-    "lift": MVLift.__name__,
-    "stack": MVStack.__name__,
-    "door": MVDoor.__name__,
-    "drawer": MVDrawer.__name__,
-    "pick_and_insert": MVPickAndInsert.__name__,
-}
+# Defining a task class registers it (``mv_bench.tasks.registry``): TASKS, the short task
+# name -> robosuite env name, lists them in this order.
+from mv_bench.tasks.lift import MVLift  # noqa: E402,F401
+from mv_bench.tasks.stack import MVStack  # noqa: E402,F401
+from mv_bench.tasks.door import MVDoor  # noqa: E402,F401
+from mv_bench.tasks.drawer import MVDrawer  # noqa: E402,F401
+from mv_bench.tasks.pick_and_insert import MVPickAndInsert  # noqa: E402,F401
 
 
 class UnknownTaskError(ValueError):

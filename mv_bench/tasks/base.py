@@ -43,15 +43,18 @@ from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
 from robosuite.models.tasks import ManipulationTask
-from robosuite.utils.mjcf_utils import new_element
 from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
-from mv_bench.tasks.fast_step import FusedStepMixin
 from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, check_yaw_set, sample_base_pose,
                                        sample_base_pose_from_yaws)
+from mv_bench.tasks import registry
+from mv_bench.tasks.arm_ik import solve_arm_qpos
+from mv_bench.tasks.fast_step import FusedStepMixin
+from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_NAMES, LABEL_OBJECT, GroundTruthLabels
+from mv_bench.tasks.scene import add_table, fast_render_settings
 
 VIEWS = ("fixed", "multiview")
 #: the observations a policy may use (the paper's inputs, listed in the module docstring;
@@ -65,9 +68,6 @@ POLICY_KEYS = (
     "robot0_gripper_qpos_history",
 )
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
-#: per-pixel ground-truth classes of ``MVEnv.basecam_labels``
-LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT = 0, 1, 2
-LABEL_NAMES = ("elsewhere", "gripper", "object")
 
 
 class NonFiniteActionError(ValueError):
@@ -81,8 +81,9 @@ class MVArena(Arena):
         super().__init__(os.path.join(ASSETS, "arena.xml"))
 
 
-class MVEnv(FusedStepMixin, ManipulationEnv):
-    """Base class of the mv_bench tasks. See the module docstring.
+class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
+    """Base class of the mv_bench tasks. See the module docstring; a task declares its
+    names with ``task_name``, ``expert`` and ``gym_name`` (``mv_bench.tasks.registry``).
 
     Args:
         robots: must be ``"MVPanda"`` (the camera-carrying mobile base).
@@ -108,6 +109,12 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
         ``camera_names`` for extra views, ``has_renderer``, ...).
     """
 
+    #: the task's short name (CLI, configs); declaring it registers the class as a task
+    task_name: str | None = None
+    #: "module:Class" of the task's scripted expert, if it has one
+    expert: str | None = None
+    #: the task part of its gymnasium ids; None: ``task_name`` in CamelCase
+    gym_name: str | None = None
     #: world-frame point the camera's optical axis passes through, ``camera_distance`` in
     #: front of the camera (metres); set by tasks, at the height of the camera's aim point
     #: (``mv_panda.CAMERA_AIM_B``), so that the base stands on the floor
@@ -131,6 +138,11 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
     #: each with every body below it; the first body's frame is the object frame and its
     #: origin the point the gripper closes on (``mv_bench.analysis.features``)
     task_object_bodies: tuple = ()
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "task_name" in cls.__dict__:
+            registry.register(cls)
 
     def __init__(
         self,
@@ -213,7 +225,7 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
         arena = MVArena()
         objects = self._load_scene(arena)
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot_model], mujoco_objects=objects)
-        _fast_render_settings(self.model)
+        fast_render_settings(self.model)
 
     def _load_scene(self, arena: Arena) -> list:
         """Add the fixed fixtures to ``arena`` and return the movable objects (robosuite
@@ -293,41 +305,22 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
 
     def arm_qpos_for_eef(self, pos_B, R_B=None, q_start=None, iters=100, tol=1e-5) -> np.ndarray:
         """Arm joint positions that put the grip site at ``pos_B`` (metres, base frame B)
-        and, if given, at orientation ``R_B`` (3x3, in B): damped least squares from
-        ``q_start`` (default: the robot's rest pose) on a scratch copy of the simulator
-        data. The arm rides on the base, so the answer does not depend on where the base
-        stands: it is solved with the base at the world origin (B = W), which makes it the
-        same, to the last bit, whatever base pose the env happens to hold. Raises
-        RuntimeError if the target is not reached within ``tol`` (m, and rad for
-        orientation)."""
-        robot = self.robots[0]
-        model = self.sim.model._model
-        data = mujoco.MjData(model)
-        data.qpos[:] = self.sim.data.qpos
-        data.qpos[robot._ref_base_qpos] = 0.0
-        qidx, vidx = np.array(robot._ref_joint_pos_indexes), np.array(robot._ref_joint_vel_indexes)
-        q = np.array(robot.robot_model.init_qpos if q_start is None else q_start, dtype=float)
-        lo, hi = model.jnt_range[robot._ref_joint_indexes].T
-        target_pos = np.asarray(pos_B, float)
-        target_R = None if R_B is None else np.asarray(R_B, float)
-        site = robot.eef_site_id["right"]
-        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
-        for _ in range(iters):
-            data.qpos[qidx] = q
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_comPos(model, data)
-            err = target_pos - data.site_xpos[site]
-            mujoco.mj_jacSite(model, data, jacp, jacr, site)
-            J = jacp[:, vidx]
-            if target_R is not None:
-                R = data.site_xmat[site].reshape(3, 3)
-                rot_err = 0.5 * sum(np.cross(R[:, i], target_R[:, i]) for i in range(3))
-                err = np.concatenate([err, rot_err])
-                J = np.vstack([J, jacr[:, vidx]])
-            if np.abs(err).max() < tol:
-                return q
-            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(len(err)), err), lo, hi)
-        raise RuntimeError(f"arm IK did not reach the gripper target {pos_B} (residual {np.abs(err).max():.2e})")
+        and, if given, at orientation ``R_B`` (3x3, in B), from ``q_start`` (default: the
+        robot's rest pose). The arm rides on the base, so the answer does not depend on
+        where the base stands (``arm_ik.solve_arm_qpos``, which raises RuntimeError if the
+        target is not reached within ``tol``)."""
+        return solve_arm_qpos(self.robots[0], self.sim, pos_B, R_B, q_start=q_start, iters=iters, tol=tol)
+
+    def start_arm_qpos(self, pos_B, R_B, iters=300) -> np.ndarray:
+        """``arm_qpos_for_eef(pos_B, R_B)`` from the rest pose, solved once per env and
+        target and cached (it depends on neither the base pose nor the episode): the
+        start pose of tasks whose arm starts at a fixed pose, and the seed of the solves
+        of tasks that draw it from a box. Returns a copy."""
+        key = (tuple(np.ravel(pos_B)), tuple(np.ravel(R_B)))
+        cache = self.__dict__.setdefault("_start_arm_qpos_cache", {})
+        if key not in cache:
+            cache[key] = self.arm_qpos_for_eef(pos_B, R_B, iters=iters)
+        return cache[key].copy()
 
     # --- stepping and success -------------------------------------------------------------
     def step(self, action):
@@ -395,45 +388,6 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
 
     def normalize_depth(self, depth_m):
         return cam.normalize_depth(depth_m, self.depth_near, self.depth_far)
-
-    def render_basecam_segmentation(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
-        """The MuJoCo geom seen at each base-camera pixel: int32 (H, W) geom ids, -1 where
-        no geom is (or something other than a geom), row 0 at the top, pixel for pixel
-        the image of :meth:`render_basecam` in the same state."""
-        seg = self._render_basecam_raw(width, height, segmentation=True)
-        # (H, W, 2): MuJoCo object type and id per pixel, bottom row first
-        ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
-        return ids[::-1].astype(np.int32)
-
-    def geom_labels(self) -> np.ndarray:
-        """uint8 (ngeom,): ``LABEL_GRIPPER`` for the geoms of the gripper (the bodies rigidly
-        attached to it and everything below them: the arm's last link, which the hand is
-        bolted to, the hand and the fingers), ``LABEL_OBJECT`` for those of
-        ``task_object_bodies`` (and the bodies below them), ``LABEL_ELSEWHERE`` otherwise."""
-        m = self.sim.model
-        parent = np.asarray(m.body_parentid)
-        gripper = m.body_name2id(self.robots[0].gripper["right"].root_body)
-        while m.body_jntnum[gripper] == 0 and parent[gripper] != 0:  # up through fixed attachments
-            gripper = parent[gripper]
-
-        def subtree(root_id):
-            inside = np.zeros(m.nbody, dtype=bool)
-            inside[root_id] = True
-            for b in range(m.nbody):  # MuJoCo numbers a parent before its children
-                inside[b] |= b != 0 and inside[parent[b]]
-            return inside
-
-        labels = np.full(m.nbody, LABEL_ELSEWHERE, dtype=np.uint8)
-        for name in self.task_object_bodies:
-            labels[subtree(m.body_name2id(name))] = LABEL_OBJECT
-        labels[subtree(gripper)] = LABEL_GRIPPER
-        return labels[np.asarray(m.geom_bodyid)]
-
-    def basecam_labels(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT) -> np.ndarray:
-        """uint8 (H, W) ground-truth class of each base-camera pixel (``LABEL_*``; no geom
-        counts as ``LABEL_ELSEWHERE``), row 0 at the top."""
-        ids = self.render_basecam_segmentation(width, height)
-        return np.where(ids >= 0, self.geom_labels()[np.maximum(ids, 0)], LABEL_ELSEWHERE).astype(np.uint8)
 
     def base_to_world(self) -> np.ndarray:
         """T_WB from the simulator."""
@@ -521,45 +475,6 @@ class MVEnv(FusedStepMixin, ManipulationEnv):
             depth_near=self.depth_near,
             depth_far=self.depth_far,
         )
-
-
-def add_table(arena: Arena, name: str, centre_xy, top_z: float, half_size_xy, rgba="0.62 0.48 0.33 1", thickness=0.04):
-    """A fixed table of boxes (top slab and four legs) in the world frame, metres. Returns
-    the top slab's geom element; its upper surface is at height ``top_z``."""
-    cx, cy = centre_xy
-    hx, hy = half_size_xy
-    top = new_element("geom", name=f"{name}_top", type="box", pos=f"{cx} {cy} {top_z - thickness / 2}",
-                      size=f"{hx} {hy} {thickness / 2}", rgba=rgba, group="0", friction="1 0.005 0.0001")
-    top_vis = new_element("geom", name=f"{name}_top_visual", type="box", pos=f"{cx} {cy} {top_z - thickness / 2}",
-                          size=f"{hx} {hy} {thickness / 2}", rgba=rgba, group="1", contype="0", conaffinity="0")
-    arena.worldbody.append(top)
-    arena.worldbody.append(top_vis)
-    leg_h = (top_z - thickness) / 2
-    for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-        arena.worldbody.append(new_element(
-            "geom", name=f"{name}_leg{i}_visual", type="box", pos=f"{cx + sx * (hx - 0.03)} {cy + sy * (hy - 0.03)} {leg_h}",
-            size=f"0.025 0.025 {leg_h}", rgba="0.35 0.27 0.2 1", group="1", contype="0", conaffinity="0"))
-    return top
-
-
-def _fast_render_settings(task_model) -> None:
-    """Rendering at 64x48 on a CPU rasteriser: no shadows, no multisampling, an offscreen
-    buffer the size of the image (robosuite grows it on demand for larger renders), and a
-    near plane of 0.001 x the model's extent (about 1.3 cm in these scenes: the hand comes
-    within a few centimetres of the close base camera), still far enough for a precise
-    depth buffer."""
-    visual = task_model.root.find("visual")
-    for tag, attrs in (
-        ("quality", {"shadowsize": "0", "offsamples": "0"}),
-        ("global", {"offwidth": str(mv_panda.CAMERA_WIDTH), "offheight": str(mv_panda.CAMERA_HEIGHT)}),
-        ("map", {"znear": "0.001", "zfar": "10"}),
-    ):
-        el = visual.find(tag)
-        if el is None:
-            el = visual.makeelement(tag, {})
-            visual.append(el)
-        for k, v in attrs.items():
-            el.set(k, v)
 
 
 __all__ = ["MVEnv", "MVArena", "VIEWS", "POLICY_KEYS", "NonFiniteActionError", "add_table", "LABEL_ELSEWHERE",

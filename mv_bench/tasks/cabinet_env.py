@@ -12,13 +12,12 @@ from robosuite.utils.observables import sensor
 
 from mv_bench.tasks import cabinet
 from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.scene import START_EEF_R_B
 
 #: the arm's start: centre and half sizes of the box the grip site is drawn from (base
-#: frame B, metres: the paper's 12 x 5 x 5 cm), and its orientation in B (hand pointing
-#: down, fingers closing along B's y)
+#: frame B, metres: the paper's 12 x 5 x 5 cm); the hand points down (``START_EEF_R_B``)
 START_BOX_CENTRE_B = np.array([0.46, -0.05, 0.93])
 START_BOX_HALF_B = np.array([0.06, 0.025, 0.025])
-START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 class CabinetEnv(MVEnv):
@@ -59,10 +58,9 @@ class CabinetEnv(MVEnv):
 
     # --- initial-state randomisation ---------------------------------------------------------
     def _prepare_robot_start(self):
-        if getattr(self, "_start_q_centre", None) is None:
-            self._start_q_centre = self.arm_qpos_for_eef(START_BOX_CENTRE_B, START_EEF_R_B, iters=300)
+        q_centre = self.start_arm_qpos(START_BOX_CENTRE_B, START_EEF_R_B)
         pos = START_BOX_CENTRE_B + self.rng.uniform(-START_BOX_HALF_B, START_BOX_HALF_B)
-        self.robots[0].init_qpos = self.arm_qpos_for_eef(pos, START_EEF_R_B, q_start=self._start_q_centre, iters=200)
+        self.robots[0].init_qpos = self.arm_qpos_for_eef(pos, START_EEF_R_B, q_start=q_centre, iters=200)
 
     def _randomize_episode(self):
         self.set_front_position(0.0)

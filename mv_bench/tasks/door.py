@@ -73,6 +73,8 @@ class MVDoor(CabinetEnv):
     """Open a cabinet door past 90 degrees by its handle, seen from the base camera. See
     the module docstring."""
 
+    task_name = "door"
+    expert = "mv_bench.experts.door:DoorExpert"
     workspace_centre = WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS

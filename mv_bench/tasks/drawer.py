@@ -70,6 +70,8 @@ class MVDrawer(CabinetEnv):
     """Pull a drawer open to within 2 cm of its full extension, seen from the base camera.
     See the module docstring."""
 
+    task_name = "drawer"
+    expert = "mv_bench.experts.drawer:DrawerExpert"
     workspace_centre = WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS

@@ -6,8 +6,9 @@ end-effector-velocity action space.
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
-Importing this module also registers gymnasium ids ``mv_bench/<Task>-<view>-v0`` (for
-example ``mv_bench/Door-multiview-v0``) for ``gymnasium.make``.
+Importing this module also registers gymnasium ids ``mv_bench/<gym_name>-<view>-v0`` (for
+example ``mv_bench/Door-multiview-v0``; ``gym_name`` is the task class's, see
+``mv_bench.tasks.registry``) for ``gymnasium.make``, for every task defined before or after.
 """
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from mv_bench.tasks import POLICY_KEYS, TASKS, VIEWS, make_env
+from mv_bench.tasks import POLICY_KEYS, VIEWS, make_env
+from mv_bench.tasks.registry import gym_id, on_register
 
 
 class MVGymEnv(gymnasium.Env):
@@ -78,8 +80,10 @@ def make_gym(task: str, view: str = "multiview", keys=POLICY_KEYS, **kwargs) -> 
     return MVGymEnv(make_env(task, view=view, **kwargs), keys=keys)
 
 
-for _task, _name in TASKS.items():
-    for _view in VIEWS:
-        _id = f"mv_bench/{_name[2:]}-{_view}-v0"
-        if _id not in gymnasium.registry:
-            gymnasium.register(id=_id, entry_point=make_gym, kwargs={"task": _task, "view": _view})
+def _register_gym_ids(task: str, cls) -> None:
+    for view in VIEWS:
+        if gym_id(cls, view) not in gymnasium.registry:
+            gymnasium.register(id=gym_id(cls, view), entry_point=make_gym, kwargs={"task": task, "view": view})
+
+
+on_register(_register_gym_ids)

@@ -40,61 +40,20 @@ robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``block_p
 from __future__ import annotations
 
 import numpy as np
-from robosuite.models.objects import BoxObject
 
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
-from mv_bench.tasks.base import MVEnv, add_table
-
-# --- Scene (shared with MVStack) ---------------------------------------------------------
-TABLE_TOP_Z = 0.78
-TABLE_X = (0.34, 0.82)
-TABLE_Y = (-0.21, 0.20)
-TABLE_CENTRE_XY = ((TABLE_X[0] + TABLE_X[1]) / 2, (TABLE_Y[0] + TABLE_Y[1]) / 2)
-TABLE_HALF_XY = ((TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2)
-TABLE_RGBA = "0.62 0.48 0.33 1"
-BLOCK_HALF = 0.025
-#: centre of the boxes the block centres are drawn from (world x, y)
-BLOCK_BOX_CENTRE = np.array([0.51, 0.01])
-WORKSPACE_CENTRE = np.array([0.55, 0.0, mv_panda.CAMERA_AIM_B[2]])
-#: height of a resting block's centre
-BLOCK_REST_Z = TABLE_TOP_Z + BLOCK_HALF
-#: the arm's start: grip site in the base frame B, hand pointing straight down, fingers
-#: across B's y axis; in the camera's view, on the far side of the blocks from it, so that
-#: the hand is seen whole and hides little of the table in the first image
-START_EEF_POS_B = np.array([0.47, -0.10, 0.90])
-START_EEF_R_B = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-def add_block_table(arena) -> None:
-    """The table both block tasks use, fixed in the world."""
-    add_table(arena, "table", TABLE_CENTRE_XY, TABLE_TOP_Z, TABLE_HALF_XY, rgba=TABLE_RGBA)
-
-
-def make_block(name: str, rgba) -> BoxObject:
-    """A free-jointed 5 cm cube in one flat colour (no texture)."""
-    return BoxObject(name=name, size=[BLOCK_HALF] * 3, rgba=list(rgba), material=None,
-                     friction=(1.0, 0.005, 0.0001), density=500.0)
-
-
-def set_block_pose(sim, block: BoxObject, xy, yaw: float, z: float = BLOCK_REST_Z) -> None:
-    """Put ``block`` at rest at (x, y, z), rotated ``yaw`` about world z."""
-    quat_wxyz = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-    joint = block.joints[0]
-    sim.data.set_joint_qpos(joint, np.concatenate([[xy[0], xy[1], z], quat_wxyz]))
-    sim.data.set_joint_qvel(joint, np.zeros(6))
-
-
-def start_arm_qpos(env: MVEnv) -> np.ndarray:
-    """Arm joint positions for ``START_EEF_POS_B``/``START_EEF_R_B``; they do not depend on
-    the base pose, so they are solved once per env and cached."""
-    if getattr(env, "_start_arm_qpos", None) is None:
-        env._start_arm_qpos = env.arm_qpos_for_eef(START_EEF_POS_B, START_EEF_R_B, iters=300)
-    return env._start_arm_qpos
+from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.scene import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, START_EEF_POS_B, START_EEF_R_B,
+                                  TABLE_TOP_Z, add_block_table, make_block, set_block_pose)
+from mv_bench.tasks.scene import BLOCK_WORKSPACE_CENTRE as WORKSPACE_CENTRE
 
 
 class MVLift(MVEnv):
     """Lift a red block 7.5 cm off a table, seen from the base camera. See the module docstring."""
+
+    task_name = "lift"
+    expert = "mv_bench.experts.lift:LiftExpert"
 
     workspace_centre = WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
@@ -122,7 +81,7 @@ class MVLift(MVEnv):
 
     # --- initial-state randomisation ---------------------------------------------------------
     def _prepare_robot_start(self):
-        self.robots[0].init_qpos = start_arm_qpos(self)
+        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
 
     def _randomize_episode(self):
         half = self.block_box_size / 2
@@ -156,5 +115,5 @@ class MVLift(MVEnv):
         return self._body_pose_sensors("block", "block_body_id")
 
 
-__all__ = ["MVLift", "start_arm_qpos", "add_block_table", "make_block", "set_block_pose", "TABLE_TOP_Z", "BLOCK_HALF",
-           "BLOCK_REST_Z", "BLOCK_BOX_CENTRE", "WORKSPACE_CENTRE"]
+__all__ = ["MVLift", "TABLE_TOP_Z", "BLOCK_HALF", "BLOCK_REST_Z", "BLOCK_BOX_CENTRE", "WORKSPACE_CENTRE",
+           "START_EEF_POS_B", "START_EEF_R_B"]

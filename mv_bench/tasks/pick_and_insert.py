@@ -70,10 +70,10 @@ from robosuite.utils.mjcf_utils import new_body, new_element
 from robosuite.utils.observables import sensor
 
 from mv_bench.robots import mv_panda
-from mv_bench.tasks.base import MVEnv, add_table
+from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.scene import START_EEF_POS_B, START_EEF_R_B, TABLE_TOP_Z, add_table
 
 # --- geometry (metres) -------------------------------------------------------------------
-TABLE_TOP_Z = 0.78
 TABLE_CENTRE_XY = (0.62, 0.0)
 TABLE_HALF_XY = (0.24, 0.30)
 
@@ -96,17 +96,13 @@ PEG_XY_HALF_RANGE = 0.0125  # 2.5 x 2.5 cm box
 
 SUCCESS_DEPTH_TOL = 0.0015
 
-# The arm's start (every episode): grip site in the base frame B, fingers pointing straight
-# down and closing along B's x axis; in view, on the far side of the peg and the fixture
-# from the camera, so that the hand does not hide them at the start.
-START_EEF_POS_B = (0.47, -0.10, 0.90)
-START_EEF_R_B = ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
-
 
 class MVPickAndInsert(MVEnv):
     """Grasp the cylinder and insert it into the fixed fixture's hole. See the module
     docstring for the scene, randomisation, success rule and clearance numbers."""
 
+    task_name = "pick_and_insert"
+    expert = "mv_bench.experts.pick_and_insert:PickAndInsertExpert"
     workspace_centre = np.array([0.56, 0.05, mv_panda.CAMERA_AIM_B[2]])
     nominal_base_yaw = 0.0
     default_horizon = 100
@@ -148,10 +144,7 @@ class MVPickAndInsert(MVEnv):
 
     # --- randomisation ---------------------------------------------------------------------
     def _prepare_robot_start(self):
-        # the start pose is fixed in B, so its joint angles do not depend on the base pose
-        if getattr(self, "_start_qpos", None) is None:
-            self._start_qpos = self.arm_qpos_for_eef(START_EEF_POS_B, np.array(START_EEF_R_B))
-        self.robots[0].init_qpos = self._start_qpos.copy()
+        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
 
     def _randomize_episode(self):
         xy = np.array(PEG_NOMINAL_XY) + self.rng.uniform(-PEG_XY_HALF_RANGE, PEG_XY_HALF_RANGE, size=2)

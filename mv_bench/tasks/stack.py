@@ -43,14 +43,16 @@ import numpy as np
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import STACK_YAW_BOUNDS
 from mv_bench.tasks.base import MVEnv
-from mv_bench.tasks.lift import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, WORKSPACE_CENTRE, add_block_table,
-                                 make_block, set_block_pose, start_arm_qpos)
+from mv_bench.tasks.scene import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, BLOCK_WORKSPACE_CENTRE, START_EEF_POS_B,
+                                  START_EEF_R_B, add_block_table, make_block, set_block_pose)
 
 
 class MVStack(MVEnv):
     """Stack the blue block on the green one, seen from the base camera. See the module docstring."""
 
-    workspace_centre = WORKSPACE_CENTRE
+    task_name = "stack"
+    expert = "mv_bench.experts.stack:StackExpert"
+    workspace_centre = BLOCK_WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = STACK_YAW_BOUNDS
     controller_config_path = mv_panda.DEFAULT_CONTROLLER
@@ -83,7 +85,7 @@ class MVStack(MVEnv):
 
     # --- initial-state randomisation ---------------------------------------------------------
     def _prepare_robot_start(self):
-        self.robots[0].init_qpos = start_arm_qpos(self)
+        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
 
     def _randomize_episode(self):
         half = self.block_box_size / 2
