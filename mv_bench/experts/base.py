@@ -13,8 +13,41 @@ the *clean* action is what a dataset records, which widens the states the data c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
+
+from mv_bench.tasks.arm_ik import orientation_error
+
+#: transit speed: the norm of the normalised translation command at speed scale 1 (all
+#: axes at most 1 after ``within_unit_box``): the OSC realises only part of a commanded
+#: step per control step, so a norm-1 cap at the slowest speed scale would not cross the
+#: workspace within a table task's horizon
+TRANSIT_NORM = 1.7
+
+
+def within_unit_box(cmd) -> np.ndarray:
+    """Scale a command so that no component exceeds 1 (keeps its direction, unlike clipping)."""
+    cmd = np.asarray(cmd, float)
+    m = np.abs(cmd).max() if cmd.size else 0.0
+    return cmd / m if m > 1.0 else cmd
+
+
+def finger_opening(obs):
+    """(finger opening now, change over the last control step), metres."""
+    h = np.asarray(obs["robot0_gripper_qpos_history"], float)
+    now, prev = h[0] - h[1], h[2] - h[3]
+    return now, now - prev
+
+
+def yaw_of(R) -> float:
+    """Yaw (about z) of a rotation matrix's x axis."""
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def wrap_quarter(a):
+    """An angle modulo a quarter turn, in [-pi/4, pi/4) (a cube's yaw symmetry)."""
+    return (a + np.pi / 4) % (np.pi / 2) - np.pi / 4
 
 
 @dataclass(frozen=True)
@@ -32,7 +65,10 @@ class Expert:
     """Base class of the scripted experts.
 
     Subclasses implement ``_plan(obs) -> (arm_command, gripper)`` where ``arm_command`` is
-    the normalised arm action (3 or 6 dims). ``act`` adds the style and the noise.
+    the normalised arm action (3 or 6 dims). ``act`` adds the style and the noise. A
+    phase machine keeps its phase in ``self.phase`` and implements each phase ``x`` as a
+    method ``_phase_x(step)``; ``run_phases(step)`` runs them (see there). ``self.t``
+    counts the control steps of the episode (1 in the first ``_plan``).
 
     Args:
         env: the mv_bench env the expert acts in (privileged access).
@@ -50,6 +86,7 @@ class Expert:
     def reset(self, obs) -> None:
         """Start an episode: draw this episode's speed scale (0.6 to 1.0 of full speed)."""
         self.speed = float(self.rng.uniform(0.6, 1.0))
+        self.t = 0
         self._reset(obs)
 
     def _reset(self, obs) -> None:
@@ -57,6 +94,7 @@ class Expert:
 
     def act(self, obs):
         """(executed action, clean action) for this step."""
+        self.t += 1
         arm, gripper = self._plan(obs)
         clean = np.concatenate([np.clip(arm, -1.0, 1.0), [gripper]])
         executed = clean
@@ -69,6 +107,27 @@ class Expert:
         raise NotImplementedError
 
     # --- helpers for subclasses -------------------------------------------------------
+    def run_phases(self, step: SimpleNamespace):
+        """The action of the current phase: ``_phase_<self.phase>(step)``, where ``step``
+        holds this step's observed quantities. A phase method that moves on to another
+        phase (setting ``self.phase``) returns None, and the new phase's method runs in
+        the same step; otherwise it returns ``(arm_command, gripper)``."""
+        while True:
+            action = getattr(self, f"_phase_{self.phase}")(step)
+            if action is not None:
+                return action
+
+    def slack(self, steps_needed: int) -> int:
+        """Control steps left in the horizon beyond ``steps_needed`` (what pauses may use)."""
+        return max(0, self.env.horizon - self.t - steps_needed)
+
+    def wrist(self):
+        """(angle, lower limit, upper limit) of the arm's last joint (radians), the wrist's
+        roll: about -1 rad of joint per rad of hand yaw when the hand points down."""
+        robot = self.env.robots[0]
+        lo, hi = self.env.sim.model.jnt_range[robot._ref_joint_indexes[-1]]
+        return float(self.env.sim.data.qpos[robot._ref_joint_pos_indexes[-1]]), float(lo), float(hi)
+
     def to_base(self, p_world) -> np.ndarray:
         """A world point in the base frame B (metres)."""
         T_WB = self.env.base_to_world()
@@ -91,7 +150,9 @@ class Expert:
     def rotation_command(self, R_B, target_R_B, gain=1.0, max_norm=1.0) -> np.ndarray:
         """Normalised rotation command (axis-angle, in B) turning ``R_B`` toward ``target_R_B``."""
         step_limit = self.env.robots[0].part_controllers["right"].output_max[3]  # radians per control step
-        err = 0.5 * sum(np.cross(R_B[:, i], target_R_B[:, i]) for i in range(3))
-        cmd = err / step_limit * gain
+        cmd = orientation_error(R_B, target_R_B) / step_limit * gain
         norm = np.linalg.norm(cmd)
         return cmd if norm <= max_norm else cmd * (max_norm / norm)
+
+
+__all__ = ["DARTNoise", "Expert", "TRANSIT_NORM", "within_unit_box", "finger_opening", "yaw_of", "wrap_quarter"]

@@ -8,8 +8,8 @@ normal turns with the door (yaw = angle), and the target while pulling is the ha
 position ``lead`` (10 to 14 deg) further round the arc than the door is now
 (``MVDoor.door.handle_pos``). ``mode="grasp"`` (the default, the paper's DoorSim) closes
 the fingers across the bar; ``mode="hook"`` (the paper's DoorReal) pulls with the closed
-fingers in the gap behind it. Episodes last 73 steps on average (64 to 86 over the
-100 seeded episodes of ``benchmarks/expert_success.py``, both views), of the 120 allowed.
+fingers in the gap behind it. ``docs/experts.md`` lists its success rates and episode
+lengths (``benchmarks/expert_success.py``).
 """
 from __future__ import annotations
 

@@ -8,8 +8,8 @@ handle's position ``lead`` (4 to 6 cm) further out than the drawer is now
 (``MVDrawer.drawer.handle_pos``), up to a goal 0.5 to 1.5 cm beyond the end stop, so that
 the hand keeps the drawer against the stop. ``mode="grasp"`` (the default) closes the
 fingers across the bar; ``mode="hook"`` (the paper's DrawerReal) pulls with the closed
-fingers in the gap behind it. Episodes last 60 steps on average (54 to 66 over the
-100 seeded episodes of ``benchmarks/expert_success.py``, both views), of the 120 allowed.
+fingers in the gap behind it. ``docs/experts.md`` lists its success rates and episode
+lengths (``benchmarks/expert_success.py``).
 """
 from __future__ import annotations
 

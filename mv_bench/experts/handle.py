@@ -54,14 +54,17 @@ when the time left in the horizon would not cover them.
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from robosuite.utils.transform_utils import quat2mat
 
-from mv_bench.experts.base import DARTNoise, Expert
+from mv_bench.experts.base import DARTNoise, Expert, finger_opening, within_unit_box
 from mv_bench.tasks.cabinet import FRONT_T, HANDLE_BAR_RADIUS, HANDLE_STANDOFF
 
 #: transit speed: the norm of the normalised translation command at speed scale 1
-#: (``Expert.position_command`` multiplies it by the episode's speed scale)
+#: (``Expert.position_command`` multiplies it by the episode's speed scale); a little
+#: below the table experts' ``base.TRANSIT_NORM``, the hand turning as it goes
 TRANSIT_NORM = 1.6
 #: pull speed (same units)
 PULL_NORM = 1.7
@@ -95,20 +98,6 @@ def rotation_error(R, target_R) -> float:
     """Angle (radians) between two rotation matrices."""
     c = (np.trace(np.asarray(R).T @ np.asarray(target_R)) - 1.0) / 2.0
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-def within_unit_box(cmd) -> np.ndarray:
-    """Scale a command so that no component exceeds 1 (keeps its direction, unlike clipping)."""
-    cmd = np.asarray(cmd, float)
-    m = np.abs(cmd).max() if cmd.size else 0.0
-    return cmd / m if m > 1.0 else cmd
-
-
-def finger_opening(obs):
-    """(finger opening now, change over the last control step), metres."""
-    h = np.asarray(obs["robot0_gripper_qpos_history"], float)
-    now, prev = h[0] - h[1], h[2] - h[3]
-    return now, now - prev
 
 
 class HandleExpert(Expert):
@@ -150,7 +139,6 @@ class HandleExpert(Expert):
     # --- episode style ------------------------------------------------------------------------
     def _reset(self, obs):
         r = self.rng
-        self.t = 0
         self._enter("approach")
         self.gain = float(r.uniform(10.0, 14.0))
         self.above = float(r.uniform(0.05, 0.09))
@@ -185,20 +173,13 @@ class HandleExpert(Expert):
     def hand_R_B(self, yaw) -> np.ndarray:
         return self.rot_to_base(topdown_grasp_R(yaw + self.hand_yaw + self.flip))
 
-    def _wrist(self):
-        """(angle, lower limit, upper limit) of the arm's last joint (radians)."""
-        robot = self.env.robots[0]
-        j = robot._ref_joint_indexes[-1]
-        lo, hi = self.env.sim.model.jnt_range[j]
-        return float(self.env.sim.data.qpos[robot._ref_joint_pos_indexes[-1]]), float(lo), float(hi)
-
     def _choose_flip(self, obs) -> float:
         """Which way round to take the bar (0 or pi about the vertical: a parallel gripper
         grips either way): the one that keeps the wrist's last joint furthest from its
         limits over the turn to the grasp and the turn with the front while pulling.
         With the hand pointing down, a turn of the hand by +a about the world's vertical
         is a turn of that joint by about -a."""
-        j7, lo, hi = self._wrist()
+        j7, lo, hi = self.wrist()
         R = self.env.base_to_world()[:3, :3] @ quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float))
         hand_yaw_now = np.arctan2(R[1, 0], R[0, 0])
         q = self.joint_value(obs)
@@ -212,9 +193,6 @@ class HandleExpert(Expert):
             if margin > best_margin:
                 best, best_margin = flip, margin
         return best
-
-    def _slack(self, steps_needed) -> int:
-        return max(0, self.env.horizon - self.t - steps_needed)
 
     def _command(self, eef, R, target_B, target_R_B, max_norm):
         pos = self.position_command(eef, target_B, self.gain, max_norm)
@@ -242,73 +220,83 @@ class HandleExpert(Expert):
         self.flip = self._choose_flip(obs)
 
     def _plan(self, obs):
-        self.t += 1
-        eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
-        R = quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float))
-        q = self.joint_value(obs)
-        yaw = self.front_yaw(q)
-        handle = np.asarray(obs["handle_pos"], float)
-        grasp_B = self.to_base(self.grasp_point(handle, yaw))
-        target_R = self.hand_R_B(yaw)
-        rot_err = rotation_error(R, target_R)
-        opening, d_opening = finger_opening(obs)
-        fast = TRANSIT_NORM  # position_command applies the episode's speed scale
-
+        s = SimpleNamespace(eef=np.asarray(obs["robot0_base_to_eef_pos"], float),
+                            R=quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float)),
+                            q=self.joint_value(obs), handle=np.asarray(obs["handle_pos"], float), obs=obs)
+        s.yaw = self.front_yaw(s.q)
+        s.grasp_B = self.to_base(self.grasp_point(s.handle, s.yaw))
+        s.target_R = self.hand_R_B(s.yaw)
+        s.rot_err = rotation_error(s.R, s.target_R)
+        s.opening, s.d_opening = finger_opening(obs)
         if self.phase in ("pull", "hold"):
             # the hand must stay at the handle: else let go and start again
-            if np.linalg.norm(grasp_B - eef) > (0.035 if self.mode == "grasp" else 0.045):
+            if np.linalg.norm(s.grasp_B - s.eef) > (0.035 if self.mode == "grasp" else 0.045):
                 self._restart(obs)
-        if self.phase == "approach":
-            n_out = -np.array([np.cos(yaw), np.sin(yaw), 0.0])
-            pre = self.to_base(self.grasp_point(handle, yaw) + self.approach_out * n_out
-                               + np.array([0.0, 0.0, self.above]))
-            err = np.linalg.norm(pre - eef)
-            if err < 0.015 and rot_err < 0.15 and (self.mode == "hook" or opening > OPEN_ENOUGH):
-                if self.hesitate > 0:
-                    self.hesitate = min(self.hesitate - 1, self._slack(40))
-                else:
-                    self._enter("descend")
-            elif self._stalled(err + 0.05 * rot_err):
-                # no progress (an arm limit, say): take the bar the other way round
-                self._enter("approach")
-                self.flip = np.pi - self.flip
-            if self.phase == "approach":
-                return self._command(eef, R, pre, target_R, fast), self.grip
-        if self.phase == "descend":
-            h_err = np.linalg.norm((grasp_B - eef)[:2])
-            rise = float(np.clip((h_err - FUNNEL_START) / FUNNEL, 0.0, 1.0))
-            target = grasp_B + np.array([0.0, 0.0, self.above * rise])
-            err = np.linalg.norm(grasp_B - eef)
-            if err < GRASP_TOL and rot_err < 0.12:
-                self._enter("close")
-                self.grip = 1.0
-            elif self._stalled(err + 0.05 * rot_err):
-                self._enter("approach")
-                self.flip = np.pi - self.flip
-                return self._command(eef, R, target + np.array([0.0, 0.0, self.above]), target_R, fast), self.grip
+        return self.run_phases(s)
+
+    def _to(self, s, target_B, max_norm=TRANSIT_NORM):
+        """This step's command towards ``target_B`` with the hand turning to the grasp
+        orientation (``position_command`` applies the episode's speed scale)."""
+        return self._command(s.eef, s.R, target_B, s.target_R, max_norm)
+
+    def _phase_approach(self, s):
+        n_out = -np.array([np.cos(s.yaw), np.sin(s.yaw), 0.0])
+        pre = self.to_base(self.grasp_point(s.handle, s.yaw) + self.approach_out * n_out
+                           + np.array([0.0, 0.0, self.above]))
+        err = np.linalg.norm(pre - s.eef)
+        if err < 0.015 and s.rot_err < 0.15 and (self.mode == "hook" or s.opening > OPEN_ENOUGH):
+            if self.hesitate > 0:
+                self.hesitate = min(self.hesitate - 1, self.slack(40))
             else:
-                return self._command(eef, R, target, target_R, fast), self.grip
-        if self.phase == "close":
-            self.n += 1
-            if self.n >= 3 and abs(d_opening) < 5e-4:
-                if self.mode == "grasp" and opening < CLOSED_ON_NOTHING:  # missed the bar
-                    self._restart(obs)
-                    return self._command(eef, R, grasp_B + np.array([0.0, 0.0, self.above]), target_R, fast), -1.0
-                self.grip_pause = min(self.grip_pause, self._slack(30))
-                if self.grip_pause <= 0:
-                    self._enter("pull")
-                self.grip_pause -= 1
-            if self.phase == "close":
-                return self._command(eef, R, grasp_B, target_R, 0.5), self.grip
-        # pull / hold
+                self._enter("descend")
+                return None
+        elif self._stalled(err + 0.05 * s.rot_err):
+            # no progress (an arm limit, say): take the bar the other way round
+            self._enter("approach")
+            self.flip = np.pi - self.flip
+        return self._to(s, pre), self.grip
+
+    def _phase_descend(self, s):
+        h_err = np.linalg.norm((s.grasp_B - s.eef)[:2])
+        rise = float(np.clip((h_err - FUNNEL_START) / FUNNEL, 0.0, 1.0))
+        target = s.grasp_B + np.array([0.0, 0.0, self.above * rise])
+        err = np.linalg.norm(s.grasp_B - s.eef)
+        if err < GRASP_TOL and s.rot_err < 0.12:
+            self._enter("close")
+            self.grip = 1.0
+            return None
+        if self._stalled(err + 0.05 * s.rot_err):
+            self._enter("approach")
+            self.flip = np.pi - self.flip
+            return self._to(s, target + np.array([0.0, 0.0, self.above])), self.grip
+        return self._to(s, target), self.grip
+
+    def _phase_close(self, s):
         self.n += 1
+        if self.n >= 3 and abs(s.d_opening) < 5e-4:
+            if self.mode == "grasp" and s.opening < CLOSED_ON_NOTHING:  # missed the bar
+                self._restart(s.obs)
+                return self._to(s, s.grasp_B + np.array([0.0, 0.0, self.above])), -1.0
+            self.grip_pause = min(self.grip_pause, self.slack(30))
+            if self.grip_pause <= 0:
+                self._enter("pull")
+            self.grip_pause -= 1
+        if self.phase == "close":
+            return self._to(s, s.grasp_B, 0.5), self.grip
+        return None
+
+    def _phase_pull(self, s):
+        """``pull`` and ``hold``: the grasp point ``lead`` ahead of the front, up to the goal."""
+        self.n += 1
+        q = s.q
         ahead = q if q >= self.goal else min(q + self.lead, self.goal)
         self.phase = "hold" if q >= self.goal - 0.25 * self.lead else "pull"
         yaw_ahead = self.front_yaw(ahead)
         target = self.to_base(self.grasp_point(self.handle_at(ahead), yaw_ahead))
         ramp = min(1.0, self.n / self.ramp)
-        return self._command(eef, R, target, self.hand_R_B(yaw_ahead), PULL_NORM * ramp), 1.0
+        return self._command(s.eef, s.R, target, self.hand_R_B(yaw_ahead), PULL_NORM * ramp), 1.0
+
+    _phase_hold = _phase_pull
 
 
-__all__ = ["HandleExpert", "topdown_grasp_R", "rotation_error", "within_unit_box", "finger_opening",
-           "TRANSIT_NORM", "PULL_NORM", "GAP_MIDDLE"]
+__all__ = ["HandleExpert", "topdown_grasp_R", "rotation_error", "TRANSIT_NORM", "PULL_NORM", "GAP_MIDDLE"]

@@ -67,11 +67,12 @@ descent). Pauses are cut short when the time left in the horizon would not cover
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from robosuite.utils.transform_utils import quat2mat
 
-from mv_bench.experts.base import Expert
-from mv_bench.experts.lift import TRANSIT_NORM, fingers, within_unit_box
+from mv_bench.experts.base import TRANSIT_NORM, Expert, finger_opening, within_unit_box
 from mv_bench.tasks.pick_and_insert import BLOCK_HALF, HOLE_DEPTH, PEG_HALF_LENGTH, PEG_RADIUS
 
 #: horizontal error (m) of the peg's bottom within which the insertion starts
@@ -121,7 +122,6 @@ class PickAndInsertExpert(Expert):
 
     def _reset(self, obs):
         r = self.rng
-        self.t = 0
         self.gain = float(r.uniform(10.0, 14.0))
         self.hover = float(r.uniform(0.05, 0.08))
         self.grasp_depth = float(r.uniform(0.015, 0.03))  # below the peg's top
@@ -143,9 +143,6 @@ class PickAndInsertExpert(Expert):
         self.reserve = {"reach": 60, "close": 45, "align": 18}
 
     # --- helpers --------------------------------------------------------------------------
-    def _slack(self, steps_needed):
-        return max(0, self.env.horizon - self.t - steps_needed)
-
     def _hand_rotation(self, R_eef):
         """Keep the fingers straight down with the start yaw."""
         return self.rotation_command(R_eef, self.R_goal, gain=1.0, max_norm=self.speed)
@@ -160,131 +157,144 @@ class PickAndInsertExpert(Expert):
         norm = np.linalg.norm(cmd)
         return cmd if norm <= self.speed else cmd * (self.speed / norm)
 
+    def _command(self, pos, rot):
+        return within_unit_box(np.concatenate([pos, rot]))
+
     # --- the phases ---------------------------------------------------------------------------
     def _plan(self, obs):
-        self.t += 1
-        eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
-        R_eef = quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float))
-        peg = self.to_base(obs["peg_pos"])
+        s = SimpleNamespace(eef=np.asarray(obs["robot0_base_to_eef_pos"], float),
+                            R_eef=quat2mat(np.asarray(obs["robot0_base_to_eef_quat"], float)),
+                            peg=self.to_base(obs["peg_pos"]), hole_top=self.to_base(obs["hole_pos"]))
         axis = self.rot_to_base(quat2mat(np.asarray(obs["peg_quat"], float)))[:, 2]
-        if axis[2] < 0:
-            axis = -axis
-        top = peg + PEG_HALF_LENGTH * axis
-        bottom = peg - PEG_HALF_LENGTH * axis
-        hole_top = self.to_base(obs["hole_pos"])
-        opening, d_opening = fingers(obs)
-
-        grasp = top - self.grasp_depth * axis
-        grasp[:2] += self.grasp_offset
+        s.axis = -axis if axis[2] < 0 else axis
+        s.top, s.bottom = s.peg + PEG_HALF_LENGTH * s.axis, s.peg - PEG_HALF_LENGTH * s.axis
+        s.opening, s.d_opening = finger_opening(obs)
+        s.grasp = s.top - self.grasp_depth * s.axis
+        s.grasp[:2] += self.grasp_offset
         # held: the grip site on the peg's axis, in its upper half, the fingers on it
-        rel = eef - peg
-        along = rel @ axis
-        held = (np.linalg.norm(rel - along * axis) < 0.01 and 0.0 < along < PEG_HALF_LENGTH
-                and opening > HELD_OPENING)
-        in_hole = np.linalg.norm((bottom - hole_top)[:2]) < 0.002 and bottom[2] < hole_top[2] - ENTERED_DEPTH
+        rel = s.eef - s.peg
+        along = rel @ s.axis
+        held = (np.linalg.norm(rel - along * s.axis) < 0.01 and 0.0 < along < PEG_HALF_LENGTH
+                and s.opening > HELD_OPENING)
+        in_hole = (np.linalg.norm((s.bottom - s.hole_top)[:2]) < 0.002
+                   and s.bottom[2] < s.hole_top[2] - ENTERED_DEPTH)
         if self.phase in ("carry", "align", "insert") and not held and not in_hole:
             # missed or dropped: open and go back for it
             self.phase, self.hesitate, self.last_bottom = "reach", 0, None
+        return self.run_phases(s)
 
-        if self.phase == "reach":
-            err = np.linalg.norm((grasp - eef)[:2])
-            # the open fingers straddle the peg within REACH_DEADBAND: no need to wait for
-            # a perfect alignment before going down
-            height = grasp[2] + self.hover * np.clip((err - REACH_DEADBAND) / FUNNEL, 0.0, 1.0)
-            norm = TRANSIT_NORM if err > 0.01 else 1.0
-            if self.hesitate > 0 and err < REACH_DEADBAND:
-                # hover over the peg a moment, the pads above its top
-                height = max(height, top[2] + 0.02)
-                if abs(eef[2] - height) < 0.01:
-                    self.hesitate = min(self.hesitate - 1, self._slack(self.reserve["reach"]))
-            target = np.array([grasp[0], grasp[1], height])
-            # the fingers take a few steps to close onto the peg: start closing on the way
-            # down, once the pads are around the peg
-            if (self.hesitate <= 0 and err < 0.004 and eef[2] - grasp[2] < self.close_early
-                    and opening > 0.06):
-                self.phase, self.n = "close", 0
-            else:
-                pos = self.position_command(eef, target, self.gain, norm)
-                return within_unit_box(np.concatenate([pos, self._hand_rotation(R_eef)])), -1.0
+    def _phase_reach(self, s):
+        err = np.linalg.norm((s.grasp - s.eef)[:2])
+        # the open fingers straddle the peg within REACH_DEADBAND: no need to wait for a
+        # perfect alignment before going down
+        height = s.grasp[2] + self.hover * np.clip((err - REACH_DEADBAND) / FUNNEL, 0.0, 1.0)
+        norm = TRANSIT_NORM if err > 0.01 else 1.0
+        if self.hesitate > 0 and err < REACH_DEADBAND:
+            # hover over the peg a moment, the pads above its top
+            height = max(height, s.top[2] + 0.02)
+            if abs(s.eef[2] - height) < 0.01:
+                self.hesitate = min(self.hesitate - 1, self.slack(self.reserve["reach"]))
+        target = np.array([s.grasp[0], s.grasp[1], height])
+        # the fingers take a few steps to close onto the peg: start closing on the way
+        # down, once the pads are around the peg
+        if self.hesitate <= 0 and err < 0.004 and s.eef[2] - s.grasp[2] < self.close_early and s.opening > 0.06:
+            self.phase, self.n = "close", 0
+            return None
+        return self._command(self.position_command(s.eef, target, self.gain, norm), self._hand_rotation(s.R_eef)), -1.0
 
+    def _phase_close(self, s):
+        self.n += 1
+        if self.n >= 2 and abs(s.d_opening) < 1.5e-3 and s.opening < 0.04:
+            self.close_pause = min(self.close_pause, self.slack(self.reserve["close"]))
+            if self.close_pause <= 0:
+                self.phase = "carry"
+            self.close_pause -= 1
         if self.phase == "close":
-            self.n += 1
-            if self.n >= 2 and abs(d_opening) < 1.5e-3 and opening < 0.04:
-                self.close_pause = min(self.close_pause, self._slack(self.reserve["close"]))
-                if self.close_pause <= 0:
-                    self.phase = "carry"
-                self.close_pause -= 1
-            if self.phase == "close":
-                pos = self.position_command(eef, grasp, self.gain, 0.6)
-                return within_unit_box(np.concatenate([pos, self._hand_rotation(R_eef)])), 1.0
+            pos = self.position_command(s.eef, s.grasp, self.gain, 0.6)
+            return self._command(pos, self._hand_rotation(s.R_eef)), 1.0
+        return None
 
-        # the peg's bottom's velocity (m per step): aiming short of the target by the
-        # distance the arm will coast, to come to rest on it without overshooting
-        vel = np.zeros(3) if self.last_bottom is None else bottom - self.last_bottom
-        self.last_bottom = bottom
-        lateral = (hole_top - bottom)[:2]
-        dist = np.linalg.norm(lateral)
+    def _peg_motion(self, s):
+        """Once per step, from the carry on: the peg's bottom's velocity ``s.vel`` (m per
+        step; the servos aim short of the target by the distance the arm will coast, to
+        come to rest on it without overshooting) and its lateral error from the hole axis
+        (``s.lateral``, ``s.dist``)."""
+        if not hasattr(s, "vel"):
+            s.vel = np.zeros(3) if self.last_bottom is None else s.bottom - self.last_bottom
+            self.last_bottom = s.bottom
+            s.lateral = (s.hole_top - s.bottom)[:2]
+            s.dist = np.linalg.norm(s.lateral)
 
-        if self.phase == "carry":
-            fixture_top = hole_top[2]
-            height = fixture_top + self.insert_hover + (self.carry_clearance - self.insert_hover) * min(
-                dist / CARRY_FUNNEL, 1.0)
-            # up at full speed; sideways only once off the table, and not over the
-            # fixture before the peg's bottom has cleared its top
-            up = self.position_command(eef[2:], eef[2:] + (height - bottom[2]), self.gain, 1.0)
-            zone = BLOCK_HALF * np.sqrt(2) + PEG_RADIUS + 0.005
-            gate = np.clip((bottom[2] - (fixture_top - HOLE_DEPTH) - 0.008) / 0.012, 0.0, 1.0)
-            if bottom[2] < fixture_top + 0.003 and dist > zone - 0.005:
-                # beside the fixture and below its top: up first
-                gate = min(gate, np.clip((dist - zone) / 0.03, 0.0, 1.0))
-            side = self.position_command(bottom[:2] + LEAD * vel[:2], hole_top[:2], self.gain,
-                                         TRANSIT_NORM * gate)
-            pos = np.clip(np.concatenate([side, up]), -1.0, 1.0)
-            if dist < 0.004 and abs(bottom[2] - height) < 0.006:
-                self.phase, self.n = "align", 0
-            else:
-                return within_unit_box(np.concatenate([pos, self._peg_rotation(R_eef, axis)])), 1.0
-
-        if self.phase in ("align", "insert"):
-            # integral action on the lateral error: a peg pressed on the rim, or an arm
-            # sagging under a steady load, has a steady error that the proportional
-            # servo alone leaves
-            self.integral = self.integral + KI * lateral
+    def _aim(self, s):
+        """Once per step, while aligning and inserting: the lateral servo's aim point, the
+        hole axis shifted by the integral of the lateral error (a peg pressed on the rim,
+        or an arm sagging under a steady load, has a steady error that the proportional
+        servo alone leaves)."""
+        if not hasattr(s, "aim"):
+            self.integral = self.integral + KI * s.lateral
             n = np.linalg.norm(self.integral)
             if n > I_MAX:
                 self.integral *= I_MAX / n
-            aim = hole_top[:2] + self.integral
-        if self.phase == "align":
-            self.n += 1
-            goal = np.array([aim[0], aim[1], hole_top[2] + self.insert_hover])
-            pos = self.position_command(bottom + LEAD * vel, goal, self.gain, 0.5)
-            tilt = np.linalg.norm(tilt_command_axis(axis))
-            if (dist < ALIGN_TOL and tilt < TILT_TOL) or (self.n >= ALIGN_PATIENCE and dist < SEARCH_TOL):
-                # (the pause is a hover over the hole, the servo still working)
-                self.pre_insert_pause = min(self.pre_insert_pause, self._slack(self.reserve["align"]))
-                if self.pre_insert_pause <= 0:
-                    self.phase = "insert"
-                self.pre_insert_pause -= 1
-            if self.phase == "align":
-                return within_unit_box(np.concatenate([pos, self._peg_rotation(R_eef, axis)])), 1.0
+            s.aim = s.hole_top[:2] + self.integral
+        return s.aim
 
-        # insert
+    def _phase_carry(self, s):
+        self._peg_motion(s)
+        bottom, fixture_top = s.bottom, s.hole_top[2]
+        height = fixture_top + self.insert_hover + (self.carry_clearance - self.insert_hover) * min(
+            s.dist / CARRY_FUNNEL, 1.0)
+        # up at full speed; sideways only once off the table, and not over the fixture
+        # before the peg's bottom has cleared its top
+        up = self.position_command(s.eef[2:], s.eef[2:] + (height - bottom[2]), self.gain, 1.0)
+        zone = BLOCK_HALF * np.sqrt(2) + PEG_RADIUS + 0.005
+        gate = np.clip((bottom[2] - (fixture_top - HOLE_DEPTH) - 0.008) / 0.012, 0.0, 1.0)
+        if bottom[2] < fixture_top + 0.003 and s.dist > zone - 0.005:
+            # beside the fixture and below its top: up first
+            gate = min(gate, np.clip((s.dist - zone) / 0.03, 0.0, 1.0))
+        side = self.position_command(bottom[:2] + LEAD * s.vel[:2], s.hole_top[:2], self.gain, TRANSIT_NORM * gate)
+        pos = np.clip(np.concatenate([side, up]), -1.0, 1.0)
+        if s.dist < 0.004 and abs(bottom[2] - height) < 0.006:
+            self.phase, self.n = "align", 0
+            return None
+        return self._command(pos, self._peg_rotation(s.R_eef, s.axis)), 1.0
+
+    def _phase_align(self, s):
+        self._peg_motion(s)
+        aim = self._aim(s)
+        self.n += 1
+        goal = np.array([aim[0], aim[1], s.hole_top[2] + self.insert_hover])
+        pos = self.position_command(s.bottom + LEAD * s.vel, goal, self.gain, 0.5)
+        tilt = np.linalg.norm(tilt_command_axis(s.axis))
+        if (s.dist < ALIGN_TOL and tilt < TILT_TOL) or (self.n >= ALIGN_PATIENCE and s.dist < SEARCH_TOL):
+            # (the pause is a hover over the hole, the servo still working)
+            self.pre_insert_pause = min(self.pre_insert_pause, self.slack(self.reserve["align"]))
+            if self.pre_insert_pause <= 0:
+                self.phase = "insert"
+            self.pre_insert_pause -= 1
+        if self.phase == "align":
+            return self._command(pos, self._peg_rotation(s.R_eef, s.axis)), 1.0
+        return None
+
+    def _phase_insert(self, s):
+        self._peg_motion(s)
+        aim = self._aim(s)
+        bottom, hole_top = s.bottom, s.hole_top
         entered = bottom[2] < hole_top[2] - ENTERED_DEPTH
-        if not entered and dist > RIM_TOL:
-            self.phase = "align"  # well off: back up and re-align
+        if not entered and s.dist > RIM_TOL:
+            self.phase = "align"  # well off: back up and re-align (from the next step)
         if entered:
             # in the hole, which guides it: faster, down to the bottom
             z_goal, vmax = bottom[2] - DEEP_PUSH, self.deep_speed
-        elif dist < SEARCH_TOL:
+        elif s.dist < SEARCH_TOL:
             z_goal, vmax = bottom[2] - PUSH, self.insert_speed
         else:
-            # off the axis: just above the rim, where the lateral servo is not held by
-            # the rim's friction
+            # off the axis: just above the rim, where the lateral servo is not held by the
+            # rim's friction
             z_goal, vmax = hole_top[2] + RIM_HOVER, self.insert_speed
         goal = np.array([aim[0], aim[1], z_goal])
-        pos = self.position_command(bottom + LEAD * vel, goal, self.gain, 1.0)
+        pos = self.position_command(bottom + LEAD * s.vel, goal, self.gain, 1.0)
         pos[2] = max(pos[2], -vmax)
-        return within_unit_box(np.concatenate([pos, self._peg_rotation(R_eef, axis)])), 1.0
+        return self._command(pos, self._peg_rotation(s.R_eef, s.axis)), 1.0
 
 
 __all__ = ["PickAndInsertExpert"]

@@ -47,12 +47,14 @@ opening, and the retreat height.
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from robosuite.utils.transform_utils import quat2mat
 
-from mv_bench.experts.base import Expert
-from mv_bench.experts.lift import TRANSIT_NORM, GraspMixin, fingers, within_unit_box, wrap_quarter, yaw_of
-from mv_bench.tasks.lift import BLOCK_HALF, START_EEF_R_B
+from mv_bench.experts.base import TRANSIT_NORM, Expert, finger_opening, within_unit_box, wrap_quarter, yaw_of
+from mv_bench.experts.block_grasp import GraspMixin
+from mv_bench.tasks.scene import BLOCK_HALF, START_EEF_R_B
 
 #: fingers open enough to have let go of a 5 cm block (finger joint opening, metres)
 RELEASED_OPENING = 0.07
@@ -128,9 +130,7 @@ class StackExpert(GraspMixin, Expert):
         joint (the wrist's roll, which turns the hand about its axis: about -1 rad of joint
         per rad of hand yaw when the hand points down) ``margin`` inside its limits; the
         least violating one if none does."""
-        robot = self.env.robots[0]
-        q7 = float(self.env.sim.data.qpos[robot._ref_joint_pos_indexes[-1]])
-        lo, hi = self.env.sim.model.jnt_range[robot._ref_joint_indexes[-1]]
+        q7, lo, hi = self.wrist()
         lo, hi = lo + margin, hi - margin
 
         def violation(turn):
@@ -157,101 +157,105 @@ class StackExpert(GraspMixin, Expert):
 
     # --- the phases ---------------------------------------------------------------------------
     def _plan(self, obs):
-        eef = np.asarray(obs["robot0_base_to_eef_pos"], float)
         R_eef = quat2mat(obs["robot0_base_to_eef_quat"])
-        hand_yaw = yaw_of(R_eef)
-        blue, green = self.to_base(obs["blue_block_pos"]), self.to_base(obs["green_block_pos"])
-        blue_R = self.rot_to_base(quat2mat(obs["blue_block_quat"]))
-        green_R = self.rot_to_base(quat2mat(obs["green_block_quat"]))
-        blue_yaw, green_yaw = yaw_of(blue_R), yaw_of(green_R)
-        opening, d_opening = fingers(obs)
-        self.t += 1
+        s = SimpleNamespace(eef=np.asarray(obs["robot0_base_to_eef_pos"], float), R_eef=R_eef, hand_yaw=yaw_of(R_eef),
+                            blue=self.to_base(obs["blue_block_pos"]), green=self.to_base(obs["green_block_pos"]),
+                            blue_R=self.rot_to_base(quat2mat(obs["blue_block_quat"])))
+        s.blue_yaw, s.green_yaw = yaw_of(s.blue_R), yaw_of(self.rot_to_base(quat2mat(obs["green_block_quat"])))
+        s.opening, s.d_opening = finger_opening(obs)
 
-        held = np.linalg.norm(blue - eef) < 0.03 and opening > 0.01
+        held = np.linalg.norm(s.blue - s.eef) < 0.03 and s.opening > 0.01
         if self.phase in ("close", "carry", "lower") and not held:
             self.phase, self.hesitate = "reach", 0
-        fell_off = not self._blue_on_green(blue, green) and blue[2] < green[2] + BLOCK_HALF
+        fell_off = not self._blue_on_green(s.blue, s.green) and s.blue[2] < s.green[2] + BLOCK_HALF
         if self.phase in ("release", "retreat") and fell_off:
             self.phase, self.hesitate = "reach", 0  # pick it up again
+        return self.run_phases(s)
 
-        if self.phase == "reach":
-            # the fingers face the pair of blue's sides chosen at the start (the fingers
-            # pass beside green, not onto it), by the nearest half turn (continuous from
-            # the last goal, so that it cannot flip)
-            want = blue_yaw + self.grasp_side * np.pi / 2 + self.grasp_yaw_offset
-            self.hand_yaw_goal += wrap_half(want - self.hand_yaw_goal)
-            gripper = self.env.robots[0].gripper["right"]
-            on_block = self.env.check_contact(gripper, self.env.blue) and eef[2] > blue[2] + 0.01
-            grasp, target, norm, ready = self._reach_target(eef, blue, blue_R, R_eef, on_block)
-            aligned = abs(wrap_pi(self.hand_yaw_goal - hand_yaw)) < 0.05
-            if ready and aligned and opening > RELEASED_OPENING:
-                self.phase, self.n, self.hold = "close", 0, eef.copy()
-                self.hold[2] = grasp[2]
-            else:
-                return self._act(self.position_command(eef, target, self.gain, norm),
-                                 self._turn(R_eef, self.hand_yaw_goal), -1.0)
+    def _phase_reach(self, s):
+        # the fingers face the pair of blue's sides chosen at the start (the fingers pass
+        # beside green, not onto it), by the nearest half turn (continuous from the last
+        # goal, so that it cannot flip)
+        want = s.blue_yaw + self.grasp_side * np.pi / 2 + self.grasp_yaw_offset
+        self.hand_yaw_goal += wrap_half(want - self.hand_yaw_goal)
+        gripper = self.env.robots[0].gripper["right"]
+        on_block = self.env.check_contact(gripper, self.env.blue) and s.eef[2] > s.blue[2] + 0.01
+        grasp, target, norm, ready = self._reach_target(s.eef, s.blue, s.blue_R, s.R_eef, on_block)
+        aligned = abs(wrap_pi(self.hand_yaw_goal - s.hand_yaw)) < 0.05
+        if ready and aligned and s.opening > RELEASED_OPENING:
+            self.phase, self.n, self.hold = "close", 0, s.eef.copy()
+            self.hold[2] = grasp[2]
+            return None
+        return self._act(self.position_command(s.eef, target, self.gain, norm),
+                         self._turn(s.R_eef, self.hand_yaw_goal), -1.0)
 
+    def _phase_close(self, s):
+        self.n += 1
+        if self.n >= 3 and abs(s.d_opening) < 5e-4:
+            self.close_pause = min(self.close_pause, self.slack(self.reserve - 8))
+            if self.close_pause <= 0:
+                self.phase = "carry"
+                # blue's sides to line up with green's: the smallest quarter turn the
+                # wrist joint allows, fixed now
+                d = wrap_quarter(s.green_yaw + self.place_yaw_offset - s.blue_yaw)
+                self.blue_yaw_goal = s.blue_yaw + self._feasible_turn([d - np.pi / 2, d, d + np.pi / 2])
+                self.hold = s.blue.copy()
+            self.close_pause -= 1
         if self.phase == "close":
-            self.n += 1
-            if self.n >= 3 and abs(d_opening) < 5e-4:
-                self.close_pause = min(self.close_pause, self._slack(self.reserve - 8))
-                if self.close_pause <= 0:
-                    self.phase = "carry"
-                    # blue's sides to line up with green's: the smallest quarter turn the
-                    # wrist joint allows, fixed now
-                    d = wrap_quarter(green_yaw + self.place_yaw_offset - blue_yaw)
-                    self.blue_yaw_goal = blue_yaw + self._feasible_turn([d - np.pi / 2, d, d + np.pi / 2])
-                    self.hold = blue.copy()
-                self.close_pause -= 1
-            if self.phase == "close":
-                return self._act(self.position_command(eef, self.hold, self.gain, 0.5),
-                                 self._turn(R_eef, self.hand_yaw_goal), 1.0)
+            return self._act(self.position_command(s.eef, self.hold, self.gain, 0.5),
+                             self._turn(s.R_eef, self.hand_yaw_goal), 1.0)
+        return None
 
-        # from here on, blue is in the hand: steer its yaw through the hand's
-        yaw_goal = hand_yaw + wrap_pi(self.blue_yaw_goal - blue_yaw)
-        place = green[:2] + self.place_offset
-        green_top = green[2] + BLOCK_HALF
-        if self.phase == "carry":
-            carry_z = green_top + BLOCK_HALF + self.carry_clearance
-            blue_bottom = blue[2] - BLOCK_HALF
-            clear_above = blue_bottom > green_top + 0.008
-            # well clear of green sideways (more than two half-diagonals), and off the table
-            clear_beside = np.linalg.norm(blue[:2] - green[:2]) > 0.085 and blue[2] > self.hold[2] + 0.015
-            xy = place if (clear_above or clear_beside) else blue[:2]
-            goal = np.array([xy[0], xy[1], carry_z])
-            over = np.linalg.norm(blue[:2] - place) < 0.004 and clear_above
-            if over and abs(wrap_pi(blue_yaw - self.blue_yaw_goal)) < 0.08:
-                self.phase, self.n = "lower", 0
-            else:
-                return self._act(self._block_target(eef, blue, goal, TRANSIT_NORM),
-                                 self._turn(R_eef, yaw_goal), 1.0)
+    def _in_hand(self, s):
+        """With blue in the hand: the hand's yaw goal (blue's yaw is steered through the
+        hand's), the placing spot over green and green's top face's height."""
+        yaw_goal = s.hand_yaw + wrap_pi(self.blue_yaw_goal - s.blue_yaw)
+        return yaw_goal, s.green[:2] + self.place_offset, s.green[2] + BLOCK_HALF
 
-        if self.phase == "lower":
-            off_centre = np.linalg.norm(blue[:2] - place)
-            if self._blue_on_green(blue, green) and off_centre < 0.01:
-                self.settle_pause = min(self.settle_pause, self._slack(16))
-                if self.settle_pause <= 0:
-                    self.phase, self.n, self.hold = "release", 0, eef.copy()
-                self.settle_pause -= 1
-            if self.phase == "lower":
-                # set down, pressing 2 mm; pushed off centre, hover just above and re-centre
-                down = green_top + BLOCK_HALF - (0.002 if off_centre < 0.008 else -0.01)
-                goal = np.array([place[0], place[1], down])
-                return self._act(self._block_target(eef, blue, goal, 0.7), self._turn(R_eef, yaw_goal), 1.0)
+    def _phase_carry(self, s):
+        yaw_goal, place, green_top = self._in_hand(s)
+        blue, green = s.blue, s.green
+        carry_z = green_top + BLOCK_HALF + self.carry_clearance
+        clear_above = blue[2] - BLOCK_HALF > green_top + 0.008
+        # well clear of green sideways (more than two half-diagonals), and off the table
+        clear_beside = np.linalg.norm(blue[:2] - green[:2]) > 0.085 and blue[2] > self.hold[2] + 0.015
+        xy = place if (clear_above or clear_beside) else blue[:2]
+        goal = np.array([xy[0], xy[1], carry_z])
+        over = np.linalg.norm(blue[:2] - place) < 0.004 and clear_above
+        if over and abs(wrap_pi(s.blue_yaw - self.blue_yaw_goal)) < 0.08:
+            self.phase, self.n = "lower", 0
+            return None
+        return self._act(self._block_target(s.eef, blue, goal, TRANSIT_NORM), self._turn(s.R_eef, yaw_goal), 1.0)
 
+    def _phase_lower(self, s):
+        yaw_goal, place, green_top = self._in_hand(s)
+        off_centre = np.linalg.norm(s.blue[:2] - place)
+        if self._blue_on_green(s.blue, s.green) and off_centre < 0.01:
+            self.settle_pause = min(self.settle_pause, self.slack(16))
+            if self.settle_pause <= 0:
+                self.phase, self.n, self.hold = "release", 0, s.eef.copy()
+            self.settle_pause -= 1
+        if self.phase != "lower":
+            return None
+        # set down, pressing 2 mm; pushed off centre, hover just above and re-centre
+        down = green_top + BLOCK_HALF - (0.002 if off_centre < 0.008 else -0.01)
+        goal = np.array([place[0], place[1], down])
+        return self._act(self._block_target(s.eef, s.blue, goal, 0.7), self._turn(s.R_eef, yaw_goal), 1.0)
+
+    def _phase_release(self, s):
+        self.n += 1
+        if self.n >= 2 and s.opening > RELEASED_OPENING:
+            self.release_pause = min(self.release_pause, self.slack(10))
+            if self.release_pause <= 0:
+                self.phase = "retreat"
+            self.release_pause -= 1
         if self.phase == "release":
-            self.n += 1
-            if self.n >= 2 and opening > RELEASED_OPENING:
-                self.release_pause = min(self.release_pause, self._slack(10))
-                if self.release_pause <= 0:
-                    self.phase = "retreat"
-                self.release_pause -= 1
-            if self.phase == "release":
-                return self._act(self.position_command(eef, self.hold, self.gain, 0.5), np.zeros(3), -1.0)
+            return self._act(self.position_command(s.eef, self.hold, self.gain, 0.5), np.zeros(3), -1.0)
+        return None
 
-        # retreat
+    def _phase_retreat(self, s):
         target = self.hold + np.array([0.0, 0.0, self.retreat_height])
-        return self._act(self.position_command(eef, target, self.gain, 1.0), np.zeros(3), -1.0)
+        return self._act(self.position_command(s.eef, target, self.gain, 1.0), np.zeros(3), -1.0)
 
 
 __all__ = ["StackExpert"]

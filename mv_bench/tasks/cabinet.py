@@ -131,12 +131,11 @@ def add_carcass(worldbody, name: str, c: Carcass, plinth_inset=0.03) -> None:
                   collide=False)
 
 
-def add_handle(parent, name: str, centre, axis="y") -> object:
+def add_handle(parent, name: str, centre) -> object:
     """A U-shaped pull handle as a child body of ``parent`` whose frame is the bar's
     centre (a site ``{name}_site`` marks it), in ``parent``'s frame. The bar runs along
-    ``axis`` of that frame; the standoffs reach +x from the bar to the front's outer face
+    that frame's y axis; the standoffs reach +x from the bar to the front's outer face
     (the front lies at +x of the handle). Returns the handle body."""
-    assert axis == "y"
     body = new_body(name=name, pos=_fmt(centre))
     r, L, s, p = HANDLE_BAR_RADIUS, HANDLE_HALF_LENGTH, HANDLE_STANDOFF, HANDLE_POST_HALF
     add_solid(body, f"{name}_bar", "cylinder", (0, 0, 0), (r, L + p), HANDLE_RGBA, quat=(0.7071068, 0.7071068, 0, 0))

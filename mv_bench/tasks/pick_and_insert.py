@@ -33,13 +33,12 @@ than the clearance, so the peg is a ``PegObject`` with margin 0; it also has con
 as soon as it touches the rim. The fixture's geoms and the table top have ``priority=1``,
 so their parameters govern their contacts with the peg and the fingers: friction 0.3
 (fixture) and stiff, well damped contacts, solref ``CONTACT_SOLREF`` = (5 ms, 1) and
-solimp ``CONTACT_SOLIMP`` = (0.95, 0.99, 1 mm): a free peg pushed onto the table with
-10 N sinks 3.8 mm with robosuite's default contacts, 0.3 mm with these (about 0.02 mm
-per 10 N when the peg is held, as the tests' 'hand' has inertia). Peg-finger contacts
-keep the Panda pads' high friction.
-Physics timestep: robosuite's 2 ms (50 substeps per action); ~165 env steps/s with zero
-actions (RGB-D rendering included; 2-core AMD EPYC, MuJoCo's EGL renderer), ~110 steps/s
-while the peg is pushed into the hole.
+solimp ``CONTACT_SOLIMP`` = (0.95, 0.99, 1 mm), so that a peg pushed onto the table or the
+rim sinks a small fraction of the clearance (robosuite's default contacts let it sink
+several millimetres; ``tests/test_task_pick_and_insert.py`` bounds the sinking).
+Peg-finger contacts keep the Panda pads' high friction.
+Physics timestep: robosuite's 2 ms (50 substeps per action; ``benchmarks/step_throughput.py``
+measures the step rate).
 
 The arm starts every episode at one fixed pose (``START_EEF_POS_B``, fingers straight
 down), in the camera's view on the far side of the peg and the fixture from it, so that
