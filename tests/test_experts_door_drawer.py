@@ -4,7 +4,7 @@ actions, and DART noise perturbs the executed actions while the clean ones are r
 import numpy as np
 import pytest
 
-from mv_bench.experts import EXPERTS, DARTNoise, make_expert, run_episode
+from mv_bench.experts import DARTNoise, expert_class, make_expert, run_episode
 from mv_bench.experts.door import DoorExpert
 from mv_bench.experts.drawer import DrawerExpert
 from mv_bench.tasks import make_env
@@ -21,9 +21,9 @@ def env(request):
     e.close()
 
 
-def test_registered():
-    assert EXPERTS["MVDoor"] == "mv_bench.experts.door:DoorExpert"
-    assert EXPERTS["MVDrawer"] == "mv_bench.experts.drawer:DrawerExpert"
+def test_the_registry_resolves_each_cabinet_task_to_its_expert():
+    for task, cls in TASKS.items():
+        assert expert_class(task) is cls and expert_class(f"MV{task.capitalize()}") is cls
 
 
 def test_seeded_episodes_succeed_with_bounded_actions(env):

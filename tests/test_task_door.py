@@ -8,7 +8,7 @@ import robosuite
 
 from robosuite.utils.transform_utils import quat2mat
 
-from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
+from cabinet_helpers import check_task_specifics, run_handle_expert
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import clearance
 from mv_bench.experts.door import DoorExpert
@@ -34,8 +34,10 @@ def run_expert(env, mode="grasp", expert_seed=0):
 
 
 # --- building and spaces ----------------------------------------------------------------------
-def test_builds_in_both_views_with_identical_spaces():
-    check_builds_in_both_views_with_identical_spaces("MVDoor", MVDoor, "door_angle")
+def test_action_dim_horizon_and_door_observations():
+    e = make("multiview", seed=0)
+    check_task_specifics(e, MVDoor, "door_angle")
+    e.close()
 
 
 # --- scene geometry -----------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import pytest
 import robosuite
 from robosuite.utils.transform_utils import quat2mat
 
-from cabinet_helpers import check_builds_in_both_views_with_identical_spaces, run_handle_expert
+from cabinet_helpers import check_task_specifics, run_handle_expert
 from mv_bench.robots.placement import BasePose
 from mv_bench.tasks import clearance
 from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
@@ -35,8 +35,10 @@ def run_expert(env, mode="grasp", expert_seed=0):
 
 
 # --- building and spaces ----------------------------------------------------------------------
-def test_builds_in_both_views_with_identical_spaces():
-    check_builds_in_both_views_with_identical_spaces("MVDrawer", MVDrawer, "drawer_opening")
+def test_action_dim_horizon_and_drawer_observations():
+    e = make("multiview", seed=0)
+    check_task_specifics(e, MVDrawer, "drawer_opening")
+    e.close()
 
 
 # --- scene geometry -----------------------------------------------------------------------------

@@ -65,22 +65,15 @@ def scripted_lift(env, obs, lift_to=0.14, hold_low_steps=0, low_gain=0.05):
 
 
 # --- specs ------------------------------------------------------------------------------------
-def test_builds_in_both_views_with_identical_specs():
+def test_action_dim_horizon_and_block_observations():
+    # (identical spaces across the views: tests/test_tasks_common.py)
     envs = {v: make(v) for v in ("fixed", "multiview")}
-    specs = {}
-    for v, e in envs.items():
+    for e in envs.values():
         obs = e.reset()
-        specs[v] = ({k: (np.asarray(o).shape, np.asarray(o).dtype) for k, o in obs.items()}, e.action_spec)
         assert isinstance(e, MVLift) and e.action_dim == 4
-        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
-        assert obs["basecam_depth"].shape == (48, 64, 1)
         assert obs["block_pos"].shape == (3,) and obs["block_quat"].shape == (4,)
         assert e.horizon == 60
         assert e.success_hold_steps == 5
-    (obs_f, act_f), (obs_m, act_m) = specs["fixed"], specs["multiview"]
-    assert obs_f == obs_m
-    np.testing.assert_array_equal(act_f[0], act_m[0])
-    np.testing.assert_array_equal(act_f[1], act_m[1])
     # the fixed view is the nominal pose; the multiview pose differs
     np.testing.assert_allclose(envs["fixed"]._get_observations()["base_pose"], 0.0, atol=1e-9)
     assert abs(envs["multiview"]._get_observations()["base_pose"][3]) > 1e-3

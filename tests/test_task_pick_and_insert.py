@@ -185,21 +185,15 @@ def run_scripted(env, **kw):
 
 
 # --- building, specs, layout ---------------------------------------------------------------
-def test_builds_in_both_views_with_identical_specs():
-    specs = {}
-    for view in ("fixed", "multiview"):
-        e = robosuite.make("MVPickAndInsert", robots="MVPanda", view=view, seed=3)
-        obs = e.reset()
-        specs[view] = ({k: (np.asarray(v).shape, np.asarray(v).dtype) for k, v in obs.items()},
-                       [np.asarray(a).tolist() for a in e.action_spec])
-        assert e.action_dim == 7
-        assert e.horizon == 100
-        assert obs["basecam_image"].shape == (48, 64, 3) and obs["basecam_image"].dtype == np.uint8
-        assert obs["basecam_depth"].shape == (48, 64, 1)
-        for key in ("peg_pos", "peg_quat", "hole_pos", "base_pose"):
-            assert key in obs
-        e.close()
-    assert specs["fixed"] == specs["multiview"]
+def test_action_dim_horizon_and_peg_observations():
+    # (identical spaces across the views: tests/test_tasks_common.py)
+    e = robosuite.make("MVPickAndInsert", robots="MVPanda", view="multiview", seed=3)
+    obs = e.reset()
+    assert isinstance(e, MVPickAndInsert) and e.action_dim == 7
+    assert e.horizon == 100
+    for key in ("peg_pos", "peg_quat", "hole_pos", "base_pose"):
+        assert key in obs
+    e.close()
 
 
 # --- scene geometry -----------------------------------------------------------------------------

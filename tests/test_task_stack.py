@@ -100,24 +100,16 @@ def scripted_stack(env, obs):
 
 
 # --- specs ------------------------------------------------------------------------------------
-def test_builds_in_both_views_with_identical_specs():
-    envs = {v: make(v) for v in ("fixed", "multiview")}
-    specs = {}
-    for v, e in envs.items():
-        obs = e.reset()
-        specs[v] = ({k: (np.asarray(o).shape, np.asarray(o).dtype) for k, o in obs.items()}, e.action_spec)
-        assert e.action_dim == 7
-        assert e.horizon == 100 and e.success_hold_steps == 5
-        assert obs["basecam_image"].shape == (48, 64, 3)
-        for name in ("blue_block", "green_block"):
-            assert obs[f"{name}_pos"].shape == (3,) and obs[f"{name}_quat"].shape == (4,)
-    (obs_f, act_f), (obs_m, act_m) = specs["fixed"], specs["multiview"]
-    assert obs_f == obs_m
-    np.testing.assert_array_equal(act_f[0], act_m[0])
-    np.testing.assert_array_equal(act_f[1], act_m[1])
+def test_action_dim_horizon_and_block_observations():
+    # (identical spaces across the views: tests/test_tasks_common.py)
+    e = make("fixed", seed=0)
+    obs = e.reset()
+    assert e.action_dim == 7
+    assert e.horizon == 100 and e.success_hold_steps == 5
+    for name in ("blue_block", "green_block"):
+        assert obs[f"{name}_pos"].shape == (3,) and obs[f"{name}_quat"].shape == (4,)
     assert MVStack.multiview_yaw_bounds == STACK_YAW_BOUNDS
-    for e in envs.values():
-        e.close()
+    e.close()
 
 
 def test_multiview_base_yaw_within_stack_bounds(env):
