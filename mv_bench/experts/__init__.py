@@ -8,7 +8,8 @@ import numpy as np
 
 from mv_bench.experts.base import DARTNoise, Expert
 from mv_bench.tasks import env_name
-from mv_bench.tasks.registry import EXPERTS  # robosuite env name -> "module:Class", from each task's ``expert``
+# robosuite env name -> "module:Class" of its expert, from each task class's ``expert``
+from mv_bench.tasks.registry import EXPERTS
 
 
 class NoExpertError(ValueError):
@@ -21,7 +22,8 @@ def expert_class(task: str) -> type:
     when :data:`EXPERTS` has none."""
     name = env_name(task)
     if name not in EXPERTS:
-        raise NoExpertError(f"no scripted expert for {name}: add it to EXPERTS by declaring expert = 'module:Class' on the task class "
+        raise NoExpertError(f"no scripted expert for {name}: add it to EXPERTS by declaring "
+                            f"expert = 'module:Class' on the task class "
                             f"(experts exist for: {', '.join(sorted(EXPERTS))})")
     module, cls = EXPERTS[name].split(":")
     return getattr(importlib.import_module(module), cls)

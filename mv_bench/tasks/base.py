@@ -54,7 +54,7 @@ from mv_bench.tasks import registry
 from mv_bench.tasks.arm_ik import solve_arm_qpos
 from mv_bench.tasks.fast_step import FusedStepMixin
 from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_NAMES, LABEL_OBJECT, GroundTruthLabels
-from mv_bench.tasks.scene import add_table, fast_render_settings
+from mv_bench.tasks.scene import START_EEF_R_B, add_table, fast_render_settings
 
 VIEWS = ("fixed", "multiview")
 #: the observations a policy may use (the paper's inputs, listed in the module docstring;
@@ -134,6 +134,10 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
     #: image observations already in row-0-at-the-top order (robosuite's own camera
     #: observations are bottom row first); robomimic's wrapper must not flip these
     upright_image_keys = ("basecam_image", "basecam_depth")
+    #: the arm's fixed start, the grip site in the base frame B (metres), with the hand at
+    #: ``start_eef_R_B``; None: the task sets the start in ``_prepare_robot_start``
+    start_eef_pos_B = None
+    start_eef_R_B = START_EEF_R_B
     #: the task object (what the policy manipulates), for analysis: MuJoCo body names,
     #: each with every body below it; the first body's frame is the object frame and its
     #: origin the point the gripper closes on (``mv_bench.analysis.features``)
@@ -299,9 +303,12 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         self._gripper_history = [fingers.copy(), fingers.copy(), fingers.copy()]
 
     def _prepare_robot_start(self):
-        """Hook run before the robot resets: tasks that randomise the initial gripper pose
-        set ``self.robots[0].init_qpos`` here (see ``arm_qpos_for_eef``), so that the
-        controllers start at that pose."""
+        """Hook run before the robot resets: sets ``self.robots[0].init_qpos``, so that the
+        controllers start at that pose. By default the arm starts at ``start_eef_pos_B``
+        (if set); tasks that randomise the initial gripper pose override this (see
+        ``arm_qpos_for_eef``)."""
+        if self.start_eef_pos_B is not None:
+            self.robots[0].init_qpos = self.start_arm_qpos(self.start_eef_pos_B, self.start_eef_R_B)
 
     def arm_qpos_for_eef(self, pos_B, R_B=None, q_start=None, iters=100, tol=1e-5) -> np.ndarray:
         """Arm joint positions that put the grip site at ``pos_B`` (metres, base frame B)

@@ -68,6 +68,7 @@ class MVLift(MVEnv):
     #: lift height for success (metres above the resting height)
     lift_height = 0.075
     task_object_bodies = ("block_main",)
+    start_eef_pos_B = START_EEF_POS_B
 
     # --- scene -----------------------------------------------------------------------------
     def _load_scene(self, arena):
@@ -80,9 +81,6 @@ class MVLift(MVEnv):
         self.block_body_id = self.sim.model.body_name2id(self.block.root_body)
 
     # --- initial-state randomisation ---------------------------------------------------------
-    def _prepare_robot_start(self):
-        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
-
     def _randomize_episode(self):
         half = self.block_box_size / 2
         xy = BLOCK_BOX_CENTRE + self.rng.uniform(-half, half, size=2)

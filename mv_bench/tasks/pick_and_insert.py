@@ -70,7 +70,7 @@ from robosuite.utils.observables import sensor
 
 from mv_bench.robots import mv_panda
 from mv_bench.tasks.base import MVEnv
-from mv_bench.tasks.scene import START_EEF_POS_B, START_EEF_R_B, TABLE_TOP_Z, add_table
+from mv_bench.tasks.scene import START_EEF_POS_B, TABLE_TOP_Z, add_table
 
 # --- geometry (metres) -------------------------------------------------------------------
 TABLE_CENTRE_XY = (0.62, 0.0)
@@ -112,6 +112,7 @@ class MVPickAndInsert(MVEnv):
     hole_bottom_z = TABLE_TOP_Z
     hole_top_z = TABLE_TOP_Z + HOLE_DEPTH
     task_object_bodies = ("peg_main",)
+    start_eef_pos_B = START_EEF_POS_B
 
     # --- scene ---------------------------------------------------------------------------
     def _load_scene(self, arena):
@@ -142,9 +143,6 @@ class MVPickAndInsert(MVEnv):
         ]
 
     # --- randomisation ---------------------------------------------------------------------
-    def _prepare_robot_start(self):
-        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
-
     def _randomize_episode(self):
         xy = np.array(PEG_NOMINAL_XY) + self.rng.uniform(-PEG_XY_HALF_RANGE, PEG_XY_HALF_RANGE, size=2)
         yaw = self.rng.uniform(-np.pi, np.pi)

@@ -44,7 +44,7 @@ from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import STACK_YAW_BOUNDS
 from mv_bench.tasks.base import MVEnv
 from mv_bench.tasks.scene import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, BLOCK_WORKSPACE_CENTRE, START_EEF_POS_B,
-                                  START_EEF_R_B, add_block_table, make_block, set_block_pose)
+                                  add_block_table, make_block, set_block_pose)
 
 
 class MVStack(MVEnv):
@@ -69,6 +69,7 @@ class MVStack(MVEnv):
     stack_height_tol = 0.004
     #: blue counts as lifted this far above its resting height (metres)
     lift_margin = 0.04
+    start_eef_pos_B = START_EEF_POS_B
     task_object_bodies = ("blue_block_main",)  # the block to move (green counts as elsewhere)
 
     # --- scene -----------------------------------------------------------------------------
@@ -84,9 +85,6 @@ class MVStack(MVEnv):
         self.green_body_id = self.sim.model.body_name2id(self.green.root_body)
 
     # --- initial-state randomisation ---------------------------------------------------------
-    def _prepare_robot_start(self):
-        self.robots[0].init_qpos = self.start_arm_qpos(START_EEF_POS_B, START_EEF_R_B)
-
     def _randomize_episode(self):
         half = self.block_box_size / 2
         for _ in range(self.max_placement_tries):
