@@ -31,3 +31,12 @@ def overlap_with_base_moved_forward(env, prefixes, dx=0.30):
     feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + dx, bp.y, 0.0, bp.yaw)))
     fixtures = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, prefixes))
     return clearance.separation(fixtures, feet).min()
+
+
+def check_fixtures_clear_of_the_base(env, prefixes, min_gap):
+    """The geoms named with ``prefixes`` stay more than ``min_gap`` metres clear, in 3D, of
+    the base and its camera mount over the arc, and the check is live: the base 30 cm
+    nearer the fixtures overlaps them."""
+    gap = fixture_clearance_over_the_arc(env, prefixes)
+    assert gap > min_gap, gap
+    assert overlap_with_base_moved_forward(env, prefixes) < 0

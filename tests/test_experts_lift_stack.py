@@ -149,43 +149,52 @@ def test_dart_records_clean_actions_and_still_succeeds(envs, task):
 
 
 # --- closed loop ----------------------------------------------------------------------------------
-def test_lift_expert_follows_a_moved_block(envs):
-    env = envs[("lift", "multiview")]
-    expert = expert_for(env, 2)
-    obs, done, t = env.reset(seed=2), False, 0
+def run_disturbed(env, expert, seed, disturb):
+    """One episode in which ``disturb(obs, t)`` may move things before the expert acts
+    (returning True when it did). Returns (last info, last obs, steps)."""
+    obs, done, t = env.reset(seed=seed), False, 0
     expert.reset(obs)
-    moved = None
     while not done:
-        if t == 6:  # mid-reach, the block jumps 4 cm sideways and turns
-            p = obs["block_pos"]
-            moved = p[:2] + np.array([0.03, -0.03])
-            L.set_block_pose(env.sim, env.block, moved, 0.7)
+        if disturb(obs, t):
             env.sim.forward()
             obs = env._get_observations(force_update=True)
         executed, _ = expert.act(obs)
         obs, _, done, info = env.step(executed)
         t += 1
+    return info, obs, t
+
+
+def test_lift_expert_follows_a_moved_block(envs):
+    env = envs[("lift", "multiview")]
+    moved = []
+
+    def disturb(obs, t):
+        if t == 6:  # mid-reach, the block jumps 4 cm sideways and turns
+            moved.append(obs["block_pos"][:2] + np.array([0.03, -0.03]))
+            L.set_block_pose(env.sim, env.block, moved[0], 0.7)
+        return t == 6
+
+    info, obs, t = run_disturbed(env, expert_for(env, 2), 2, disturb)
     assert info["success"] and t < env.horizon
-    assert np.linalg.norm(obs["block_pos"][:2] - moved) < 0.02  # lifted where it was moved to
+    assert np.linalg.norm(obs["block_pos"][:2] - moved[0]) < 0.02  # lifted where it was moved to
 
 
 def test_stack_expert_follows_a_moved_green_block(envs):
     env = envs[("stack", "fixed")]
     expert = expert_for(env, 2)
-    obs, done, t = env.reset(seed=2), False, 0
-    expert.reset(obs)
-    moved = None
-    while not done:
-        if expert.phase == "carry" and moved is None:  # blue in the hand: green moves 3 cm
+    moved = []
+
+    def disturb(obs, t):
+        if expert.phase == "carry" and not moved:  # blue in the hand: green moves 3 cm
             g, b = obs["green_block_pos"][:2], obs["blue_block_pos"][:2]
             away = (g - b) / np.linalg.norm(g - b)
-            moved = g + 0.03 * away
-            L.set_block_pose(env.sim, env.green, moved, 0.3)
-            env.sim.forward()
-            obs = env._get_observations(force_update=True)
-        executed, _ = expert.act(obs)
-        obs, _, done, info = env.step(executed)
-        t += 1
+            moved.append(g + 0.03 * away)
+            L.set_block_pose(env.sim, env.green, moved[0], 0.3)
+            return True
+        return False
+
+    info, obs, t = run_disturbed(env, expert, 2, disturb)
+    moved = moved[0] if moved else None
     assert moved is not None and info["success"] and t < env.horizon
     assert np.linalg.norm(obs["green_block_pos"][:2] - moved) < 0.005
     assert np.linalg.norm(obs["blue_block_pos"][:2] - moved) < 0.012

@@ -8,7 +8,7 @@ from mv_bench.robots import camera as cam
 from mv_bench.tasks import lift as L
 from mv_bench.tasks.lift import MVLift
 
-from geometry_helpers import fixture_clearance_over_the_arc, overlap_with_base_moved_forward, to_base
+from geometry_helpers import check_fixtures_clear_of_the_base, to_base
 
 EXTREME_YAWS = (-0.8, 0.4)
 
@@ -83,14 +83,8 @@ def test_action_dim_horizon_and_block_observations():
 
 # --- scene geometry -----------------------------------------------------------------------------
 def test_table_clear_of_the_base_and_its_camera_mount(env):
-    """The table (top and legs) stays clear, in 3D, of the base and its camera mount over the arc."""
-    gap = fixture_clearance_over_the_arc(env, ("table",))
-    assert gap > 0.01, gap
-
-
-def test_clearance_check_detects_overlap(env):
-    """The check above is live: the base 30 cm nearer the table overlaps it."""
-    assert overlap_with_base_moved_forward(env, ("table",)) < 0
+    """The table (top and legs) stays over 1 cm clear of the base and its camera mount over the arc."""
+    check_fixtures_clear_of_the_base(env, ("table",), 0.01)
 
 
 @pytest.mark.parametrize("yaw", EXTREME_YAWS)

@@ -11,7 +11,7 @@ from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
 from mv_bench.tasks.pick_and_insert import MVPickAndInsert
 
-from geometry_helpers import fixture_clearance_over_the_arc, overlap_with_base_moved_forward
+from geometry_helpers import check_fixtures_clear_of_the_base
 
 ZERO = np.zeros(7)
 HAND_INERTIA = 0.01  # armature of the held peg's free joint (kg m^2 for rotation, kg for translation)
@@ -199,15 +199,9 @@ def test_action_dim_horizon_and_peg_observations():
 # --- scene geometry -----------------------------------------------------------------------------
 def test_fixtures_clear_of_the_base_and_its_camera_mount(env):
     """The table (top and legs) and the insertion fixture stay clear, in 3D, of the base and
-    its camera mount over the arc."""
-    gap = fixture_clearance_over_the_arc(env, ("table", "insert_"))
-    # closest: a table leg and the chassis, 3 mm apart at -0.8 rad with the noise (both visual)
-    assert gap > 0.0, gap
-
-
-def test_clearance_check_detects_overlap(env):
-    """The check above is live: the base 30 cm nearer the table overlaps it."""
-    assert overlap_with_base_moved_forward(env, ("table", "insert_")) < 0
+    its camera mount over the arc (closest: a table leg and the chassis at -0.8 rad with the
+    noise, both visual)."""
+    check_fixtures_clear_of_the_base(env, ("table", "insert_"), 0.0)
 
 
 @pytest.mark.parametrize("yaw", [-0.8, 0.0, 0.4])

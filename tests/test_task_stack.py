@@ -9,7 +9,7 @@ from mv_bench.robots.placement import SEED_YAW_NOISE, STACK_YAW_BOUNDS
 from mv_bench.tasks import lift as L
 from mv_bench.tasks.stack import MVStack
 
-from geometry_helpers import fixture_clearance_over_the_arc, overlap_with_base_moved_forward, rot_z, to_base
+from geometry_helpers import check_fixtures_clear_of_the_base, rot_z, to_base
 
 EXTREME_YAWS = (-0.8, 0.4)
 H = L.BLOCK_HALF
@@ -121,14 +121,8 @@ def test_multiview_base_yaw_within_stack_bounds(env):
 
 # --- scene geometry -----------------------------------------------------------------------------
 def test_table_clear_of_the_base_and_its_camera_mount(env):
-    """The table (top and legs) stays clear, in 3D, of the base and its camera mount over the arc."""
-    gap = fixture_clearance_over_the_arc(env, ("table",))
-    assert gap > 0.01, gap
-
-
-def test_clearance_check_detects_overlap(env):
-    """The check above is live: the base 30 cm nearer the table overlaps it."""
-    assert overlap_with_base_moved_forward(env, ("table",)) < 0
+    """The table (top and legs) stays over 1 cm clear of the base and its camera mount over the arc."""
+    check_fixtures_clear_of_the_base(env, ("table",), 0.01)
 
 
 @pytest.mark.parametrize("yaw", EXTREME_YAWS)
