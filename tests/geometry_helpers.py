@@ -1,5 +1,5 @@
-"""Shared by the table tasks' tests (Lift, Stack, PickAndInsert): world points in the base
-frame, and the fixtures' clearance from the base over the arc."""
+"""Shared by the tasks' tests: world points in the base frame, and the fixtures' clearance
+from the base over the arc."""
 import numpy as np
 
 from mv_bench.robots.placement import BasePose

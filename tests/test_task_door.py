@@ -1,4 +1,4 @@
-"""MVDoor: the env builds in both views with the same spaces; the cabinet and the door
+"""MVDoor: its action and observation specifics; the cabinet and the door
 (at every angle) stay clear of the base at the extreme yaws; the > 90 deg threshold and
 its 0.5 s hold; the privileged scripted expert opens the door; reset randomisation and
 seeded determinism; the door does not swing freely."""
@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import robosuite
 
-from robosuite.utils.transform_utils import quat2mat
-
-from cabinet_helpers import check_task_specifics, run_handle_expert
-from mv_bench.robots.placement import BasePose
+from cabinet_helpers import (check_initial_gripper_pose_in_box_and_front_closed, check_reward_terms,
+                             check_seeded_determinism, check_success_threshold_and_hold, check_task_specifics,
+                             run_handle_expert)
+from geometry_helpers import overlap_with_base_moved_forward
 from mv_bench.tasks import clearance
 from mv_bench.experts.door import DoorExpert
-from mv_bench.tasks.door import DOOR, START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, MVDoor
+from mv_bench.tasks.door import DOOR, MVDoor
 
 EXTREME_YAWS = (-0.8, 0.4)
 
@@ -72,11 +72,7 @@ def test_cabinet_and_door_clear_of_base_footprint_at_extreme_yaws(env):
     env.set_door_angle(0.0)
     assert gap > 0.05, gap
     # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
-    bp = env.base_pose_for_yaw(0.0)
-    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
-    fixture = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("cabinet", "door")))
-    assert clearance.separation(fixture, feet).min() < 0
+    assert overlap_with_base_moved_forward(env, ("cabinet", "door"), dx=0.7) < 0
 
 
 def test_door_range_beyond_90_deg_and_open_door_clear_of_robot():
@@ -117,38 +113,11 @@ def test_handle_pose_sensor_matches_door_geometry(env):
 
 # --- success ------------------------------------------------------------------------------------
 def test_success_threshold_at_90_deg_and_hold(env):
-    env.reset()
-    env.set_door_angle(np.deg2rad(89.0))
-    assert not env._check_success()
-    # held at 89 deg (zero actions) for 2 s: never a success, the episode goes on
-    for _ in range(20):
-        _, _, done, info = env.step(np.zeros(7))
-        assert not info["success"] and not done
-    assert env.door_angle() == pytest.approx(np.deg2rad(89.0), abs=1e-3)
-    env.set_door_angle(np.deg2rad(91.0))
-    assert env._check_success()
-    # success must hold 0.5 s: reported at the 6th step (5 steps after the first success)
-    results = []
-    for _ in range(6):
-        _, reward, done, info = env.step(np.zeros(7))
-        results.append((info["success"], done))
-        assert reward == pytest.approx(env.reward_scale)
-    assert results[:5] == [(False, False)] * 5
-    assert results[5] == (True, True)
+    check_success_threshold_and_hold(env, np.deg2rad(89.0), np.deg2rad(91.0), tol=1e-3)
 
 
 def test_reward_shaping_terms(env):
-    env.reset()
-    r0 = env.reward()
-    assert 0.0 < r0 < 1.0 / 2.5  # reaching only: the gripper starts away from the handle
-    env.set_door_angle(np.deg2rad(45.0))
-    assert env.reward() == pytest.approx(r0 + 0.5 / 2.5, abs=0.05)  # + half the opening term (and reach changes)
-    sparse = make(seed=0, reward_shaping=False)
-    sparse.reset()
-    assert sparse.reward() == 0.0
-    sparse.set_door_angle(np.deg2rad(95.0))
-    assert sparse.reward() == 1.0
-    sparse.close()
+    check_reward_terms(env, make(seed=0, reward_shaping=False), np.deg2rad(45.0), np.deg2rad(95.0))
 
 
 @pytest.mark.parametrize("view,seed", [("fixed", 0), ("fixed", 1), ("multiview", 2), ("multiview", 3)])
@@ -179,31 +148,11 @@ def test_door_can_be_hooked_open():
 
 # --- randomisation and determinism -----------------------------------------------------------------
 def test_initial_gripper_pose_in_box_and_door_closed():
-    e = make(view="multiview", seed=21)
-    positions = []
-    for _ in range(6):
-        obs = e.reset()
-        p = obs["robot0_base_to_eef_pos"]
-        assert np.all(np.abs(p - START_BOX_CENTRE_B) <= START_BOX_HALF_B + 2e-3), p
-        assert np.abs(quat2mat(obs["robot0_base_to_eef_quat"]) - START_EEF_R_B).max() < 0.02
-        assert float(np.ravel(obs["door_angle"])[0]) == 0.0
-        positions.append(p)
-    spread = np.ptp(np.array(positions), axis=0)
-    assert np.all(spread > 0.2 * START_BOX_HALF_B)  # the start really varies
-    e.close()
+    check_initial_gripper_pose_in_box_and_front_closed(make(view="multiview", seed=21), "door_angle")
 
 
 def test_seeded_determinism():
-    a, b, c = make(view="multiview", seed=5), make(view="multiview", seed=5), make(view="multiview", seed=6)
-    for _ in range(2):
-        oa, ob, oc = a.reset(), b.reset(), c.reset()
-        for key in ("base_pose", "handle_pos", "door_angle", "robot0_base_to_eef_pos", "basecam_image",
-                    "basecam_depth"):
-            np.testing.assert_array_equal(oa[key], ob[key])
-        assert not np.array_equal(oa["base_pose"], oc["base_pose"])
-        assert not np.array_equal(oa["robot0_base_to_eef_pos"], oc["robot0_base_to_eef_pos"])
-    for e in (a, b, c):
-        e.close()
+    check_seeded_determinism(make, "door_angle")
 
 
 def test_door_does_not_swing_freely(env):

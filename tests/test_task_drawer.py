@@ -1,4 +1,4 @@
-"""MVDrawer: the env builds in both views with the same spaces; the cabinet and the drawer
+"""MVDrawer: its action and observation specifics; the cabinet and the drawer
 (at every opening) stay clear of the base at the extreme yaws; the "within 2 cm of full
 extension" threshold and its 0.5 s hold; the privileged scripted expert pulls the drawer
 open (grasping or hooking); reset randomisation and seeded determinism; the drawer does
@@ -6,12 +6,12 @@ not slide freely."""
 import numpy as np
 import pytest
 import robosuite
-from robosuite.utils.transform_utils import quat2mat
 
-from cabinet_helpers import check_task_specifics, run_handle_expert
-from mv_bench.robots.placement import BasePose
+from cabinet_helpers import (check_initial_gripper_pose_in_box_and_front_closed, check_reward_terms,
+                             check_seeded_determinism, check_success_threshold_and_hold, check_task_specifics,
+                             run_handle_expert)
+from geometry_helpers import overlap_with_base_moved_forward
 from mv_bench.tasks import clearance
-from mv_bench.tasks.door import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
 from mv_bench.experts.drawer import DrawerExpert
 from mv_bench.tasks.drawer import DRAWER, MVDrawer
 
@@ -52,11 +52,7 @@ def test_cabinet_and_drawer_clear_of_base_footprint_at_extreme_yaws(env):
     env.set_drawer_opening(0.0)
     assert gap > 0.05, gap
     # the check does see an overlap: the nominal base moved 0.7 m forward meets the cabinet
-    bp = env.base_pose_for_yaw(0.0)
-    local = clearance.base_footprint_local(env.sim, env.robots[0].base_body_id)
-    feet = clearance.upright_boxes(clearance.footprint_boxes_world(local, BasePose(bp.x + 0.7, bp.y, 0.0, bp.yaw)))
-    fixture = clearance.upright_boxes(clearance.sim_box_geoms(env.sim, ("cabinet", "drawer")))
-    assert clearance.separation(fixture, feet).min() < 0
+    assert overlap_with_base_moved_forward(env, ("cabinet", "drawer"), dx=0.7) < 0
 
 
 def test_drawer_travel_and_no_contact_with_carcass_or_robot():
@@ -95,36 +91,11 @@ def test_handle_pose_sensor_matches_drawer_geometry(env):
 # --- success ------------------------------------------------------------------------------------
 def test_success_threshold_within_2cm_of_full_extension_and_hold(env):
     assert env.success_opening == pytest.approx(DRAWER.travel - 0.02) and DRAWER.travel == pytest.approx(0.25)
-    env.reset()
-    env.set_drawer_opening(0.229)
-    assert not env._check_success()
-    for _ in range(20):
-        _, _, done, info = env.step(np.zeros(7))
-        assert not info["success"] and not done
-    assert env.drawer_opening() == pytest.approx(0.229, abs=1e-4)
-    env.set_drawer_opening(0.231)
-    assert env._check_success()
-    results = []
-    for _ in range(6):
-        _, reward, done, info = env.step(np.zeros(7))
-        results.append((info["success"], done))
-        assert reward == pytest.approx(env.reward_scale)
-    assert results[:5] == [(False, False)] * 5
-    assert results[5] == (True, True)
+    check_success_threshold_and_hold(env, 0.229, 0.231, tol=1e-4)
 
 
 def test_reward_shaping_terms(env):
-    env.reset()
-    r0 = env.reward()
-    assert 0.0 < r0 < 1.0 / 2.5
-    env.set_drawer_opening(0.115)  # half the success opening
-    assert env.reward() == pytest.approx(r0 + 0.5 / 2.5, abs=0.05)
-    sparse = make(seed=0, reward_shaping=False)
-    sparse.reset()
-    assert sparse.reward() == 0.0
-    sparse.set_drawer_opening(0.24)
-    assert sparse.reward() == 1.0
-    sparse.close()
+    check_reward_terms(env, make(seed=0, reward_shaping=False), 0.115, 0.24)  # half the success opening; open
 
 
 @pytest.mark.parametrize("view,seed", [("fixed", 0), ("fixed", 1), ("multiview", 2), ("multiview", 3)])
@@ -154,30 +125,11 @@ def test_drawer_can_be_hooked_open():
 
 # --- randomisation and determinism -----------------------------------------------------------------
 def test_initial_gripper_pose_in_box_and_drawer_closed():
-    e = make(view="multiview", seed=21)
-    positions = []
-    for _ in range(6):
-        obs = e.reset()
-        p = obs["robot0_base_to_eef_pos"]
-        assert np.all(np.abs(p - START_BOX_CENTRE_B) <= START_BOX_HALF_B + 2e-3), p
-        assert np.abs(quat2mat(obs["robot0_base_to_eef_quat"]) - START_EEF_R_B).max() < 0.02
-        assert float(np.ravel(obs["drawer_opening"])[0]) == 0.0
-        positions.append(p)
-    assert np.all(np.ptp(np.array(positions), axis=0) > 0.2 * START_BOX_HALF_B)
-    e.close()
+    check_initial_gripper_pose_in_box_and_front_closed(make(view="multiview", seed=21), "drawer_opening")
 
 
 def test_seeded_determinism():
-    a, b, c = make(view="multiview", seed=5), make(view="multiview", seed=5), make(view="multiview", seed=6)
-    for _ in range(2):
-        oa, ob, oc = a.reset(), b.reset(), c.reset()
-        for key in ("base_pose", "handle_pos", "drawer_opening", "robot0_base_to_eef_pos", "basecam_image",
-                    "basecam_depth"):
-            np.testing.assert_array_equal(oa[key], ob[key])
-        assert not np.array_equal(oa["base_pose"], oc["base_pose"])
-        assert not np.array_equal(oa["robot0_base_to_eef_pos"], oc["robot0_base_to_eef_pos"])
-    for e in (a, b, c):
-        e.close()
+    check_seeded_determinism(make, "drawer_opening")
 
 
 def test_drawer_does_not_slide_freely(env):
