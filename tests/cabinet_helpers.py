@@ -1,5 +1,6 @@
-"""What the MVDoor and MVDrawer tests share: both are ``CabinetEnv`` s, one front joint each,
-set and read through ``set_front_position`` / ``front_position``."""
+"""Checks for the tests MVDoor and MVDrawer share (tests/test_cabinet_tasks.py): both are
+``CabinetEnv`` s, one front joint each, set and read through ``set_front_position`` /
+``front_position``."""
 import numpy as np
 import pytest
 from robosuite.utils.transform_utils import quat2mat
@@ -87,16 +88,3 @@ def check_initial_gripper_pose_in_box_and_front_closed(env, joint_key):
     assert np.all(np.ptp(np.array(positions), axis=0) > 0.2 * START_BOX_HALF_B)
     env.close()
 
-
-def check_seeded_determinism(make, joint_key):
-    """Two envs of the same seed reset alike (poses, the front, images); another seed differs."""
-    a, b, c = make(view="multiview", seed=5), make(view="multiview", seed=5), make(view="multiview", seed=6)
-    for _ in range(2):
-        oa, ob, oc = a.reset(), b.reset(), c.reset()
-        for key in ("base_pose", "handle_pos", joint_key, "robot0_base_to_eef_pos", "basecam_image",
-                    "basecam_depth"):
-            np.testing.assert_array_equal(oa[key], ob[key])
-        assert not np.array_equal(oa["base_pose"], oc["base_pose"])
-        assert not np.array_equal(oa["robot0_base_to_eef_pos"], oc["robot0_base_to_eef_pos"])
-    for e in (a, b, c):
-        e.close()

@@ -1,28 +1,19 @@
 """Tests for MVLift (mv_bench.tasks.lift): views, fixture clearance, reach and visibility,
 success (scripted lift) and failure, randomisation ranges, seeded determinism."""
+from functools import partial
+
 import numpy as np
 import pytest
-import robosuite
 
 from mv_bench.robots import camera as cam
 from mv_bench.tasks import lift as L
 from mv_bench.tasks.lift import MVLift
 
 from geometry_helpers import check_fixtures_clear_of_the_base, to_base
+from task_helpers import EXTREME_YAWS, check_seeded_determinism, make_task, module_env
 
-EXTREME_YAWS = (-0.8, 0.4)
-
-
-def make(view="fixed", **kw):
-    kw.setdefault("seed", 0)
-    return robosuite.make("MVLift", robots="MVPanda", view=view, **kw)
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = make("multiview", seed=11)
-    yield e
-    e.close()
+make = partial(make_task, "MVLift")
+env = module_env(make, "multiview", seed=11)
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -140,16 +131,8 @@ def test_block_settles_at_rest(env):
 
 
 def test_seeded_determinism():
-    a, b, c = make("multiview", seed=5), make("multiview", seed=5), make("multiview", seed=6)
-    for _ in range(2):
-        oa, ob, oc = a.reset(), b.reset(), c.reset()
-        for k in ("block_pos", "block_quat", "base_pose", "basecam_image", "basecam_depth", "robot0_base_to_eef_pos"):
-            np.testing.assert_array_equal(oa[k], ob[k])
-        assert not np.allclose(oa["block_pos"], oc["block_pos"])
-        assert not np.allclose(oa["base_pose"], oc["base_pose"])
-        assert not np.array_equal(oa["basecam_image"], oc["basecam_image"])
-    for e in (a, b, c):
-        e.close()
+    same = ("block_pos", "block_quat", "base_pose", "basecam_image", "basecam_depth", "robot0_base_to_eef_pos")
+    check_seeded_determinism(make, (5, 6), same, moved=("block_pos", "base_pose"), changed=("basecam_image",))
 
 
 # --- success, failure, reward --------------------------------------------------------------------

@@ -1,8 +1,9 @@
 """Tests for MVStack (mv_bench.tasks.stack): views, fixture clearance, reach and visibility,
 success (scripted stack and set states) and failures, randomisation, seeded determinism."""
+from functools import partial
+
 import numpy as np
 import pytest
-import robosuite
 from robosuite.utils.transform_utils import quat2mat
 
 from mv_bench.robots.placement import SEED_YAW_NOISE, STACK_YAW_BOUNDS
@@ -10,21 +11,13 @@ from mv_bench.tasks import lift as L
 from mv_bench.tasks.stack import MVStack
 
 from geometry_helpers import check_fixtures_clear_of_the_base, rot_z, to_base
+from task_helpers import EXTREME_YAWS, check_seeded_determinism, make_task, module_env
 
-EXTREME_YAWS = (-0.8, 0.4)
 H = L.BLOCK_HALF
 
 
-def make(view="fixed", **kw):
-    kw.setdefault("seed", 0)
-    return robosuite.make("MVStack", robots="MVPanda", view=view, **kw)
-
-
-@pytest.fixture(scope="module")
-def env():
-    e = make("multiview", seed=21)
-    yield e
-    e.close()
+make = partial(make_task, "MVStack")
+env = module_env(make, "multiview", seed=21)
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -180,17 +173,9 @@ def test_placement_gives_up_after_bounded_tries():
 
 
 def test_seeded_determinism():
-    a, b, c = make("multiview", seed=8), make("multiview", seed=8), make("multiview", seed=9)
-    for _ in range(2):
-        oa, ob, oc = a.reset(), b.reset(), c.reset()
-        for k in ("blue_block_pos", "blue_block_quat", "green_block_pos", "green_block_quat", "base_pose",
-                  "basecam_image", "basecam_depth"):
-            np.testing.assert_array_equal(oa[k], ob[k])
-        assert not np.allclose(oa["blue_block_pos"], oc["blue_block_pos"])
-        assert not np.allclose(oa["base_pose"], oc["base_pose"])
-        assert not np.array_equal(oa["basecam_image"], oc["basecam_image"])
-    for e in (a, b, c):
-        e.close()
+    same = ("blue_block_pos", "blue_block_quat", "green_block_pos", "green_block_quat", "base_pose", "basecam_image",
+            "basecam_depth")
+    check_seeded_determinism(make, (8, 9), same, moved=("blue_block_pos", "base_pose"), changed=("basecam_image",))
 
 
 # --- success, failure, reward --------------------------------------------------------------------
