@@ -25,7 +25,7 @@ Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` 
     under it, while the gripper takes it.
   The carcass and the door (at every angle in its range) stay clear of the base's
   footprint at every base yaw offset in [-0.8, 0.4] rad with the view noise (see
-  ``tests/test_task_door.py``); the door's lowest edge (z = 0.42) is above the chassis.
+  ``tests/test_cabinet_tasks.py``); the door's lowest edge (z = 0.42) is above the chassis.
 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
 on the view arc (multiview yaw offset ~ U(-3pi/16, pi/16)):

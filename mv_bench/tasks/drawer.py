@@ -20,7 +20,7 @@ Scene (world frame W, metres; the base's arc is centred on ``WORKSPACE_CENTRE`` 
     The handle stays 0.43 to 0.72 m (horizontally) from the arm's axis over its travel at
     every base yaw offset in [-0.8, 0.4] rad.
   The carcass and the drawer (at any opening) stay clear of the base's footprint at every
-  base yaw offset in [-0.8, 0.4] rad with the view noise (see ``tests/test_task_drawer.py``);
+  base yaw offset in [-0.8, 0.4] rad with the view noise (see ``tests/test_cabinet_tasks.py``);
   the drawer's lowest point (z = 0.60) is above the chassis.
 
 Initial-state randomisation (all from ``self.rng``), besides the base pose that MVEnv draws
