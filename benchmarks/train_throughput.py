@@ -76,28 +76,30 @@ def setup(members, batch, device, data):
     import robomimic.utils.obs_utils as ObsUtils
     from robomimic.algo import algo_factory
 
-    from mv_bench.training import train as T
+    from mv_bench.training.config import load_config
+    from mv_bench.training.data import obs_modalities
     from mv_bench.training.ensemble import build_members
+    from mv_bench.training.loop import EnsembleTrainer, make_optimizer
 
-    config = T.load_config(os.path.join(ROOT, "configs", "bc_paper.json"), max(members, 2), init="orthogonal")
+    config = load_config(os.path.join(ROOT, "configs", "bc_paper.json"), max(members, 2), init="orthogonal")
     with config.values_unlocked():
         config.algo.ensemble.n = members
     ObsUtils.initialize_obs_utils_with_config(config)
     shapes = OrderedDict((k, NET_SHAPES[k]) for k in sorted(NET_SHAPES))
     algo = algo_factory("bc_ensemble", config, obs_key_shapes=shapes, ac_dim=ACTION_DIM, device=device)
-    modalities = T.obs_modalities(config)
-    trainer = T.EnsembleTrainer(algo, data, None, batch, seed=0, modalities=modalities)
+    modalities = obs_modalities(config)
+    trainer = EnsembleTrainer(algo, data, None, batch, seed=0, modalities=modalities)
     singles = []
     for net in build_members(algo, members, seed=1):
         net = net.to(device)
-        singles.append((net, T.make_optimizer(algo.optim_params.policy, net.parameters())))
+        singles.append((net, make_optimizer(algo.optim_params.policy, net.parameters())))
     return trainer, singles, modalities
 
 
 def single_step(net, opt, data, idx, modalities, device):
-    from mv_bench.training import train as T
+    from mv_bench.training.data import process_obs
 
-    obs = T.process_obs({k: v[idx].to(device) for k, v in data["obs"].items()}, modalities)
+    obs = process_obs({k: v[idx].to(device) for k, v in data["obs"].items()}, modalities)
     actions = data["actions"][idx].to(device)
     loss = ((net(obs) - actions) ** 2).mean()
     opt.zero_grad(set_to_none=True)
@@ -135,13 +137,11 @@ def main(argv=None):
 
     import torch
 
-    from mv_bench.compat import robomimic as compat
-    from mv_bench import training
+    from mv_bench import compat
 
     compat.apply()
-    training.register()
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    from mv_bench.training.train import place_split
+    from mv_bench.training.data import place_split
 
     data = place_split(synthetic_data(args.samples), device)  # on a GPU, where mv-bench train keeps it
     trainer, singles, modalities = setup(args.members, args.batch, device, data)

@@ -64,11 +64,8 @@ from mv_bench.io import write_json
 from mv_bench.training.checkpoint import TrainState, run_fingerprint, save_checkpoint
 from mv_bench.training.config import DEFAULT_PATIENCE, TrainError, load_config
 from mv_bench.training.data import (check_dataset_file, check_dataset_keys, load_split, obs_modalities, place_split,
-                                    process_obs, select_demos)  # noqa: F401
-from mv_bench.training.loop import BestWeights, EnsembleTrainer, fit, make_optimizer  # noqa: F401
-
-# make_optimizer and process_obs are imported for benchmarks/train_throughput.py, which
-# reaches them through this module
+                                    select_demos)
+from mv_bench.training.loop import BestWeights, EnsembleTrainer, fit
 
 PROG = "mv-bench train"
 
