@@ -107,6 +107,26 @@ def test_steps_run_through_the_bindings_when_memory_use_is_high():
         fused.close()
 
 
+def test_steps_run_through_the_bindings_without_mujocos_c_library(monkeypatch):
+    """Where the C library is not the file the Linux wheel ships, every step runs on
+    robosuite's path, with the same results."""
+    from mv_bench.tasks import fast_step
+
+    monkeypatch.setattr(fast_step, "_C_FUNCTIONS", None)
+    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
+    try:
+        for env in (ref, fused):
+            env.reset(seed=2)
+        assert "C library" in fused.fused_step_reason()
+        action = np.full(ref.action_dim, 0.3)
+        for t in range(2):
+            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+    finally:
+        ref.close()
+        fused.close()
+
+
 def test_terminated_episode_raises_as_robosuite():
     env = make_env("lift", view="fixed", seed=0, has_offscreen_renderer=False, horizon=1)
     try:

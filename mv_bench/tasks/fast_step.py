@@ -55,12 +55,18 @@ __all__ = ["FusedStepMixin"]
 
 def _mujoco_c_addresses():
     """Addresses of ``mj_step1``, ``mj_step2`` and ``mj_jacSite`` in the MuJoCo library that
-    the ``mujoco`` bindings loaded (the same shared object: same code, same globals)."""
-    lib = ctypes.CDLL(os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}"))
+    the ``mujoco`` bindings loaded (the same shared object: same code, same globals), or
+    None where that library is not the Linux file the wheel ships (then every step runs on
+    robosuite's code; see ``fused_step_reason``)."""
+    path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
+    try:
+        lib = ctypes.CDLL(path)
+    except OSError:
+        return None
     return tuple(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value for name in ("mj_step1", "mj_step2", "mj_jacSite"))
 
 
-_STEP1, _STEP2, _JAC_SITE = _mujoco_c_addresses()
+_C_FUNCTIONS = _mujoco_c_addresses()
 
 _I64 = ir.IntType(64)
 
@@ -176,6 +182,8 @@ class FusedStepMixin:
         per-substep code."""
         if not self.fused_substeps:
             return "fused_substeps=False"
+        if _C_FUNCTIONS is None:
+            return "MuJoCo's C library not found beside the bindings"
         if not self.lite_physics:
             return "lite_physics=False"
         if type(self)._pre_action is not RobotEnv._pre_action:
@@ -232,7 +240,7 @@ class FusedStepMixin:
         kernel_did_last = False
         while k < n:
             code = _substep_loop(
-                _STEP1, _STEP2, _JAC_SITE, m._address, d._address, k, n,
+                *_C_FUNCTIONS, m._address, d._address, k, n,
                 d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl,
                 arm._m_src, arm._qpos_idx, arm._qvel_idx, arm._sid, arm._base_sid, arm._base_moving,
                 arm._jac6, arm._jacb, arm.ref_pos, arm.ref_ori_mat, arm._ref_vel6, arm.J_full,
