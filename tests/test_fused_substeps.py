@@ -127,6 +127,27 @@ def test_steps_run_through_the_bindings_without_mujocos_c_library(monkeypatch):
         fused.close()
 
 
+def test_a_pre_action_set_on_the_instance_runs_at_every_substep():
+    """A hook assigned to one env's ``_pre_action`` (as the peg-in-hole contact tests do, to
+    apply forces at each substep) turns the fused loop off for that env, so the hook runs
+    at all 50 substeps."""
+    env = make_env("lift", view="fixed", seed=3, has_offscreen_renderer=False)
+    try:
+        env.reset(seed=2)
+        calls, original = [], env._pre_action
+
+        def hook(action, policy_step=False):
+            calls.append(policy_step)
+            original(action, policy_step)
+
+        env._pre_action = hook
+        assert "_pre_action" in env.fused_step_reason()
+        env.step(np.zeros(env.action_dim))
+        assert calls == [True] + [False] * 49
+    finally:
+        env.close()
+
+
 def test_terminated_episode_raises_as_robosuite():
     env = make_env("lift", view="fixed", seed=0, has_offscreen_renderer=False, horizon=1)
     try:

@@ -186,10 +186,11 @@ class FusedStepMixin:
             return "MuJoCo's C library not found beside the bindings"
         if not self.lite_physics:
             return "lite_physics=False"
-        if type(self)._pre_action is not RobotEnv._pre_action:
+        # bound methods, so that a class override and one set on the instance both count
+        if getattr(self._pre_action, "__func__", None) is not RobotEnv._pre_action:
             return f"{type(self).__name__} overrides _pre_action"
-        if len(self.robots) != 1 or type(self.robots[0]).control is not MVPandaRobot.control:
-            return "not one MVPandaRobot (or a subclass with its own control)"
+        if len(self.robots) != 1 or getattr(self.robots[0].control, "__func__", None) is not MVPandaRobot.control:
+            return "not one MVPandaRobot (or one with its own control)"
         arm = self.robots[0].part_controllers["right"]
         if not is_fast_osc(arm):
             return f"arm controller off FastOSC's fast path ({getattr(arm, 'fast_path_reason', type(arm).__name__)})"
