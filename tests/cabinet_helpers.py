@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from robosuite.utils.transform_utils import quat2mat
 
-from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B
+from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B
+from mv_bench.tasks.scene import START_EEF_R_B
 
 
 def run_handle_expert(env, expert_cls, joint_key, mode="grasp", expert_seed=0):

@@ -8,7 +8,7 @@ import pytest
 from mv_bench.experts import DARTNoise, make_expert, run_episode
 from mv_bench.experts.lift import LiftExpert
 from mv_bench.experts.stack import StackExpert
-from mv_bench.tasks import lift as L
+from mv_bench.tasks import scene as S
 from mv_bench.tasks import make_env
 
 TASKS = ("lift", "stack")
@@ -124,7 +124,7 @@ def test_lift_waits_a_varied_time_after_closing(envs):
             t += 1
             if closed_at is None and clean[-1] > 0:
                 closed_at = t
-            if obs["block_pos"][2] > L.BLOCK_REST_Z + 0.005:
+            if obs["block_pos"][2] > S.BLOCK_REST_Z + 0.005:
                 break
         waits.append(t - closed_at)
     assert min(waits) >= 4 and len(set(waits)) > 1
@@ -171,7 +171,7 @@ def test_lift_expert_follows_a_moved_block(envs):
     def disturb(obs, t):
         if t == 6:  # mid-reach, the block jumps 4 cm sideways and turns
             moved.append(obs["block_pos"][:2] + np.array([0.03, -0.03]))
-            L.set_block_pose(env.sim, env.block, moved[0], 0.7)
+            S.set_block_pose(env.sim, env.block, moved[0], 0.7)
         return t == 6
 
     info, obs, t = run_disturbed(env, expert_for(env, 2), 2, disturb)
@@ -189,7 +189,7 @@ def test_stack_expert_follows_a_moved_green_block(envs):
             g, b = obs["green_block_pos"][:2], obs["blue_block_pos"][:2]
             away = (g - b) / np.linalg.norm(g - b)
             moved.append(g + 0.03 * away)
-            L.set_block_pose(env.sim, env.green, moved[0], 0.3)
+            S.set_block_pose(env.sim, env.green, moved[0], 0.3)
             return True
         return False
 

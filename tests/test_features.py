@@ -27,7 +27,7 @@ from mv_bench.analysis import geometry as geo  # noqa: E402
 from mv_bench.robots import camera as cam  # noqa: E402
 from mv_bench.robots import mv_panda  # noqa: E402
 from mv_bench.tasks import make_env  # noqa: E402
-from mv_bench.tasks.base import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT  # noqa: E402
+from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT  # noqa: E402
 from mv_bench.training import encoder as E  # noqa: E402
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -252,7 +252,7 @@ def hover_over_target(env, height=0.10, away=0.06):
     horizontally as the base camera sees it (the camera looks down on the target from the
     side, so a hand right above it would hide it), hand pointing down, fingers closed, by
     setting the arm's joints; returns the grasp target's world position."""
-    from mv_bench.tasks.cabinet_env import START_EEF_R_B
+    from mv_bench.tasks.scene import START_EEF_R_B
 
     robot, d = env.robots[0], env.sim.data._data
     target = d.xpos[env.sim.model.body_name2id(env.task_object_bodies[0])].copy()

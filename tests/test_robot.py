@@ -8,7 +8,8 @@ import mv_bench  # noqa: F401
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import optical_axis_miss
-from mv_bench.tasks.base import MVEnv, add_table
+from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.scene import add_table
 
 
 class RobotTestScene(MVEnv):

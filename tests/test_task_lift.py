@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mv_bench.robots import camera as cam
-from mv_bench.tasks import lift as L
+from mv_bench.tasks import scene as S
 from mv_bench.tasks.lift import MVLift
 
 from geometry_helpers import check_fixtures_clear_of_the_base, to_base
@@ -25,7 +25,7 @@ def scripted_lift(env, obs, lift_to=0.14, hold_low_steps=0, low_gain=0.05):
     for _ in range(env.horizon):
         blk = to_base(obs, obs["block_pos"])
         eef = obs["robot0_base_to_eef_pos"]
-        rest_B = to_base(obs, [0, 0, L.BLOCK_REST_Z])[2]
+        rest_B = to_base(obs, [0, 0, S.BLOCK_REST_Z])[2]
         grip = -1.0
         if phase == "above":
             tgt = blk + [0, 0, 0.08]
@@ -90,16 +90,16 @@ def test_block_box_reachable_and_visible_at_extreme_yaws(env, yaw):
         assert abs(env.robots[0].get_base_pose().yaw - yaw) < 1e-9
         for sx in (-1, 1):
             for sy in (-1, 1):
-                xy = L.BLOCK_BOX_CENTRE + half * np.array([sx, sy])
-                p_B = T_WB[:3, :3].T @ (np.array([*xy, L.BLOCK_REST_Z]) - T_WB[:3, 3])
+                xy = S.BLOCK_BOX_CENTRE + half * np.array([sx, sy])
+                p_B = T_WB[:3, :3].T @ (np.array([*xy, S.BLOCK_REST_Z]) - T_WB[:3, 3])
                 for dz in (0.0, 0.09):
-                    env.arm_qpos_for_eef(p_B + [0, 0, dz], L.START_EEF_R_B, iters=300)
-                L.set_block_pose(env.sim, env.block, xy, 0.3)
+                    env.arm_qpos_for_eef(p_B + [0, 0, dz], S.START_EEF_R_B, iters=300)
+                S.set_block_pose(env.sim, env.block, xy, 0.3)
                 env.sim.forward()
                 rgb, _ = env.render_basecam()
                 red = (rgb[..., 0] > 150) & (rgb[..., 1] < 90) & (rgb[..., 2] < 90)
                 assert red.sum() >= 3, (xy, red.sum())
-                lifted = np.array([[*xy, L.BLOCK_REST_Z + 0.1]])
+                lifted = np.array([[*xy, S.BLOCK_REST_Z + 0.1]])
                 uv, z = cam.project_points(lifted, env.robots[0].camera_pose_world(), env.camera_K)
                 assert z[0] > 0 and 2 <= uv[0, 0] <= 62 and 2 <= uv[0, 1] <= 46
     finally:
@@ -112,11 +112,11 @@ def test_initial_block_pose_distribution(env):
     for _ in range(30):
         obs = env.reset()
         p, q = obs["block_pos"], obs["block_quat"]
-        assert abs(p[2] - L.BLOCK_REST_Z) < 1e-9
+        assert abs(p[2] - S.BLOCK_REST_Z) < 1e-9
         assert abs(q[0]) < 1e-9 and abs(q[1]) < 1e-9  # upright, only yawed
         xy.append(p[:2])
         yaws.append(2 * np.arctan2(q[2], q[3]))
-    xy = np.array(xy) - L.BLOCK_BOX_CENTRE
+    xy = np.array(xy) - S.BLOCK_BOX_CENTRE
     assert np.all(np.abs(xy) <= 0.125 + 1e-9)
     assert np.all(xy.max(0) > 0.07) and np.all(xy.min(0) < -0.07)  # spread over the box
     assert np.ptp(np.mod(yaws, np.pi / 2)) > 0.8
@@ -126,7 +126,7 @@ def test_block_settles_at_rest(env):
     env.reset()
     for _ in range(15):
         obs, *_ = env.step(np.zeros(4))
-    assert abs(obs["block_pos"][2] - L.BLOCK_REST_Z) < 2e-3
+    assert abs(obs["block_pos"][2] - S.BLOCK_REST_Z) < 2e-3
     assert not env._check_success()
 
 
@@ -152,7 +152,7 @@ def test_scripted_lift_succeeds_after_hold_and_low_lift_fails():
     first = checks.index(True)
     assert successes.index(True) == first + env.success_hold_steps
     assert all(checks[first:]) and successes[-1] and env.done
-    assert obs["block_pos"][2] - L.BLOCK_REST_Z > 0.075
+    assert obs["block_pos"][2] - S.BLOCK_REST_Z > 0.075
     # shaped reward: reaching < grasping and partially lifted < lifted (completion)
     assert r0 < rewards[low[-1]] < rewards[-1]
     assert rewards[-1] == pytest.approx(1.0)
@@ -171,7 +171,7 @@ def test_sparse_reward():
     env = make("fixed", seed=1, reward_shaping=False)
     env.reset()
     assert env.reward() == 0.0
-    L.set_block_pose(env.sim, env.block, L.BLOCK_BOX_CENTRE, 0.0, z=L.BLOCK_REST_Z + 0.1)
+    S.set_block_pose(env.sim, env.block, S.BLOCK_BOX_CENTRE, 0.0, z=S.BLOCK_REST_Z + 0.1)
     env.sim.forward()
     assert env._check_success() and env.reward() == pytest.approx(1.0)
     env.close()
@@ -183,7 +183,7 @@ def test_scripted_lift_at_extreme_yaws_and_box_corners(yaw, corner):
     """The task is feasible at the OOD extremes with the block at the box's corners."""
     env = make("fixed", seed=0, base_yaw_range=(yaw, yaw))
     env.reset()
-    L.set_block_pose(env.sim, env.block, L.BLOCK_BOX_CENTRE + 0.12 * np.array(corner), 0.2)
+    S.set_block_pose(env.sim, env.block, S.BLOCK_BOX_CENTRE + 0.12 * np.array(corner), 0.2)
     env.sim.forward()
     log, _ = scripted_lift(env, env._get_observations(force_update=True))
     assert log[-1][1], (yaw, corner)

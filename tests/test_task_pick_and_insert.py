@@ -10,6 +10,7 @@ import mv_bench.tasks.pick_and_insert as pi
 from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
 from mv_bench.tasks.pick_and_insert import MVPickAndInsert
+from mv_bench.tasks.scene import START_EEF_POS_B, TABLE_TOP_Z
 
 from geometry_helpers import check_fixtures_clear_of_the_base
 
@@ -382,7 +383,7 @@ def test_failure_states_stay_false(env):
     # bottom's height, but it is not in the hole
     env.reset()
     env.set_peg_pose([env.hole_xy[0], env.hole_xy[1] - pi.BLOCK_HALF - pi.PEG_RADIUS - 0.005,
-                      pi.TABLE_TOP_Z + pi.PEG_HALF_LENGTH], [1, 0, 0, 0])
+                      TABLE_TOP_Z + pi.PEG_HALF_LENGTH], [1, 0, 0, 0])
     for _ in range(5):
         _, _, done, info = env.step(ZERO)
         assert not info["success"]
@@ -448,9 +449,9 @@ def test_peg_start_distribution(env):
     for _ in range(30):
         obs = env.reset()
         xy.append(obs["peg_pos"][:2])
-        assert obs["peg_pos"][2] == pytest.approx(pi.TABLE_TOP_Z + pi.PEG_HALF_LENGTH)
+        assert obs["peg_pos"][2] == pytest.approx(TABLE_TOP_Z + pi.PEG_HALF_LENGTH)
         assert peg_tilt_deg(env) < 1e-3
-        assert np.allclose(obs["robot0_base_to_eef_pos"], pi.START_EEF_POS_B, atol=0.005)
+        assert np.allclose(obs["robot0_base_to_eef_pos"], START_EEF_POS_B, atol=0.005)
     d = np.array(xy) - pi.PEG_NOMINAL_XY
     assert np.all(np.abs(d) <= pi.PEG_XY_HALF_RANGE + 1e-9)
     assert np.ptp(d[:, 0]) > 0.015 and np.ptp(d[:, 1]) > 0.015

@@ -7,13 +7,13 @@ import pytest
 from robosuite.utils.transform_utils import quat2mat
 
 from mv_bench.robots.placement import SEED_YAW_NOISE, STACK_YAW_BOUNDS
-from mv_bench.tasks import lift as L
+from mv_bench.tasks import scene as S
 from mv_bench.tasks.stack import MVStack
 
 from geometry_helpers import check_fixtures_clear_of_the_base, rot_z, to_base
 from task_helpers import EXTREME_YAWS, check_seeded_determinism, make_task, module_env
 
-H = L.BLOCK_HALF
+H = S.BLOCK_HALF
 
 
 make = partial(make_task, "MVStack")
@@ -127,13 +127,13 @@ def test_blocks_reachable_and_visible_at_extreme_yaws(env, yaw):
     try:
         env.reset()
         T_WB = env.robots[0].get_base_pose().as_matrix()
-        corners = [L.BLOCK_BOX_CENTRE + half * np.array(c) for c in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        corners = [S.BLOCK_BOX_CENTRE + half * np.array(c) for c in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
         for i, xy in enumerate(corners):
-            p_B = T_WB[:3, :3].T @ (np.array([*xy, L.BLOCK_REST_Z]) - T_WB[:3, 3])
+            p_B = T_WB[:3, :3].T @ (np.array([*xy, S.BLOCK_REST_Z]) - T_WB[:3, 3])
             for dz in (0.0, 2 * H + 0.1):
-                env.arm_qpos_for_eef(p_B + [0, 0, dz], L.START_EEF_R_B, iters=300)
-            L.set_block_pose(env.sim, env.blue, xy, 0.4)
-            L.set_block_pose(env.sim, env.green, corners[(i + 2) % 4], -0.2)
+                env.arm_qpos_for_eef(p_B + [0, 0, dz], S.START_EEF_R_B, iters=300)
+            S.set_block_pose(env.sim, env.blue, xy, 0.4)
+            S.set_block_pose(env.sim, env.green, corners[(i + 2) % 4], -0.2)
             env.sim.forward()
             rgb = env.render_basecam()[0].astype(int)
             r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
@@ -150,8 +150,8 @@ def test_initial_block_poses(env):
         obs = env.reset()
         b, g = obs["blue_block_pos"], obs["green_block_pos"]
         for p, q in ((b, obs["blue_block_quat"]), (g, obs["green_block_quat"])):
-            assert abs(p[2] - L.BLOCK_REST_Z) < 1e-9
-            assert np.all(np.abs(p[:2] - L.BLOCK_BOX_CENTRE) <= 0.075 + 1e-9)
+            assert abs(p[2] - S.BLOCK_REST_Z) < 1e-9
+            assert np.all(np.abs(p[:2] - S.BLOCK_BOX_CENTRE) <= 0.075 + 1e-9)
             assert abs(q[0]) < 1e-9 and abs(q[1]) < 1e-9
             yaws.append(2 * np.arctan2(q[2], q[3]))
         assert np.linalg.norm(b[:2] - g[:2]) >= env.min_block_separation - 1e-9
@@ -159,7 +159,7 @@ def test_initial_block_poses(env):
         blues.append(b[:2])
         greens.append(g[:2])
     for xy in (np.array(blues), np.array(greens)):
-        d = xy - L.BLOCK_BOX_CENTRE
+        d = xy - S.BLOCK_BOX_CENTRE
         assert np.all(d.max(0) > 0.035) and np.all(d.min(0) < -0.035)
     assert np.ptp(np.mod(yaws, np.pi / 2)) > 1.0
 
@@ -205,7 +205,7 @@ def test_blue_set_on_green_succeeds_after_hold():
     env = make("fixed", seed=1)
     env.reset()
     g = env._get_observations(force_update=True)["green_block_pos"]
-    L.set_block_pose(env.sim, env.blue, g[:2] + [0.015, -0.01], 0.3, z=L.BLOCK_REST_Z + 2 * H + 0.001)
+    S.set_block_pose(env.sim, env.blue, g[:2] + [0.015, -0.01], 0.3, z=S.BLOCK_REST_Z + 2 * H + 0.001)
     env.sim.forward()
     log, obs = settle(env, 20)
     checks, successes = zip(*log)
@@ -222,19 +222,19 @@ def test_non_stacks_stay_unsuccessful(case):
     g = obs["green_block_pos"]
     if case == "beside":  # touching green's side, on the table
         yaw = 2 * np.arctan2(obs["green_block_quat"][2], obs["green_block_quat"][3])
-        L.set_block_pose(env.sim, env.blue, g[:2] + (2 * H + 0.0005) * np.array([np.cos(yaw), np.sin(yaw)]), yaw)
+        S.set_block_pose(env.sim, env.blue, g[:2] + (2 * H + 0.0005) * np.array([np.cos(yaw), np.sin(yaw)]), yaw)
     elif case == "overhang":  # on green's top but centred past green's edge: tips off
         yaw = 2 * np.arctan2(obs["green_block_quat"][2], obs["green_block_quat"][3])
-        L.set_block_pose(env.sim, env.blue, g[:2] + 0.04 * np.array([np.cos(yaw), np.sin(yaw)]), yaw,
-                         z=L.BLOCK_REST_Z + 2 * H + 0.001)
+        S.set_block_pose(env.sim, env.blue, g[:2] + 0.04 * np.array([np.cos(yaw), np.sin(yaw)]), yaw,
+                         z=S.BLOCK_REST_Z + 2 * H + 0.001)
     elif case == "green_on_blue":  # the wrong order
         b = obs["blue_block_pos"]
-        L.set_block_pose(env.sim, env.green, b[:2], 0.1, z=L.BLOCK_REST_Z + 2 * H + 0.001)
+        S.set_block_pose(env.sim, env.green, b[:2], 0.1, z=S.BLOCK_REST_Z + 2 * H + 0.001)
     env.sim.forward()
     log, obs = settle(env, 20)
     assert not any(s for _, s in log), case
     if case == "overhang":  # it rests on green at first, then falls off within the hold time
-        assert obs["blue_block_pos"][2] < L.BLOCK_REST_Z + 0.02
+        assert obs["blue_block_pos"][2] < S.BLOCK_REST_Z + 0.02
     else:
         assert not any(c for c, _ in log), case
     env.close()
@@ -245,7 +245,7 @@ def test_sparse_reward():
     env.reset()
     assert env.reward() == 0.0
     g = env._get_observations(force_update=True)["green_block_pos"]
-    L.set_block_pose(env.sim, env.blue, g[:2], 0.0, z=L.BLOCK_REST_Z + 2 * H + 0.001)
+    S.set_block_pose(env.sim, env.blue, g[:2], 0.0, z=S.BLOCK_REST_Z + 2 * H + 0.001)
     env.sim.forward()
     settle(env, 3)
     assert env._check_success() and env.reward() == pytest.approx(1.0)

@@ -164,7 +164,7 @@ def analyze(samples: PolicySamples, object_body: str) -> dict:
     """Selected gripper and object features of one policy, with their spreads (see the
     module docstring, step 6). Returns the policy's part of ``summary.json`` plus, under
     ``_draw``, what the figure needs (local points and covariances)."""
-    from mv_bench.tasks.base import LABEL_GRIPPER, LABEL_NAMES, LABEL_OBJECT
+    from mv_bench.tasks.labels import LABEL_GRIPPER, LABEL_NAMES, LABEL_OBJECT
 
     a = samples.arrays()
     n_samples, n_features = a["labels"].shape
@@ -225,7 +225,7 @@ def _sha256(path: str) -> str:
 # --------------------------------------------------------------------------------------
 def _colours(draw) -> list:
     """Blues for the gripper's features, reds for the object's, in draw order."""
-    from mv_bench.tasks.base import LABEL_GRIPPER
+    from mv_bench.tasks.labels import LABEL_GRIPPER
 
     g, o = iter(("#1f77b4", "#17becf", "#9467bd")), iter(("#d62728", "#ff7f0e", "#bcbd22"))
     return [next(g) if d["label"] == LABEL_GRIPPER else next(o) for d in draw]
@@ -247,7 +247,7 @@ def plot_features(path: str, results: dict, samples: dict, K, task: str) -> None
     from scipy.spatial import ConvexHull
 
     from mv_bench.robots import camera as cam
-    from mv_bench.tasks.base import LABEL_GRIPPER
+    from mv_bench.tasks.labels import LABEL_GRIPPER
 
     n_eps = max(len(samples[key].episodes) for key, _ in POLICIES)
     cols = n_eps + 2

@@ -53,8 +53,8 @@ from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePos
 from mv_bench.tasks import registry
 from mv_bench.tasks.arm_ik import solve_arm_qpos
 from mv_bench.tasks.fast_step import FusedStepMixin
-from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_NAMES, LABEL_OBJECT, GroundTruthLabels
-from mv_bench.tasks.scene import START_EEF_R_B, add_table, fast_render_settings
+from mv_bench.tasks.labels import GroundTruthLabels
+from mv_bench.tasks.scene import START_EEF_R_B, fast_render_settings
 
 VIEWS = ("fixed", "multiview")
 #: the observations a policy may use (the paper's inputs, listed in the module docstring;
@@ -484,5 +484,4 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         )
 
 
-__all__ = ["MVEnv", "MVArena", "VIEWS", "POLICY_KEYS", "NonFiniteActionError", "add_table", "LABEL_ELSEWHERE",
-           "LABEL_GRIPPER", "LABEL_OBJECT", "LABEL_NAMES"]
+__all__ = ["MVEnv", "MVArena", "VIEWS", "POLICY_KEYS", "NonFiniteActionError"]

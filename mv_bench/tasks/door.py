@@ -61,7 +61,7 @@ import numpy as np
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks import cabinet
-from mv_bench.tasks.cabinet_env import START_BOX_CENTRE_B, START_BOX_HALF_B, START_EEF_R_B, CabinetEnv
+from mv_bench.tasks.cabinet_env import CabinetEnv
 
 # --- Scene (world frame, metres) -----------------------------------------------------------
 CARCASS = cabinet.Carcass(front_x=0.70, centre_y=0.10, bottom_z=0.42, top_z=0.81, width=0.34, depth=0.36)
@@ -110,5 +110,4 @@ class MVDoor(CabinetEnv):
         return self.door_angle() / self.success_angle
 
 
-__all__ = ["MVDoor", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE", "START_BOX_CENTRE_B",
-           "START_BOX_HALF_B", "START_EEF_R_B"]
+__all__ = ["MVDoor", "DOOR", "CARCASS", "HANDLE_CLOSED", "WORKSPACE_CENTRE"]

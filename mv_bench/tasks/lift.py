@@ -44,8 +44,7 @@ import numpy as np
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 from mv_bench.tasks.base import MVEnv
-from mv_bench.tasks.scene import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, START_EEF_POS_B, START_EEF_R_B,
-                                  TABLE_TOP_Z, add_block_table, make_block, set_block_pose)
+from mv_bench.tasks.scene import BLOCK_BOX_CENTRE, BLOCK_REST_Z, START_EEF_POS_B, add_block_table, make_block, set_block_pose
 from mv_bench.tasks.scene import BLOCK_WORKSPACE_CENTRE as WORKSPACE_CENTRE
 
 
@@ -113,5 +112,4 @@ class MVLift(MVEnv):
         return self._body_pose_sensors("block", "block_body_id")
 
 
-__all__ = ["MVLift", "TABLE_TOP_Z", "BLOCK_HALF", "BLOCK_REST_Z", "BLOCK_BOX_CENTRE", "WORKSPACE_CENTRE",
-           "START_EEF_POS_B", "START_EEF_R_B"]
+__all__ = ["MVLift"]
