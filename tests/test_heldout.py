@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mv_bench.benchmark import heldout, jobs, records, report
+from mv_bench.benchmark import findings, heldout, jobs, records, report
 from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 
@@ -223,6 +223,45 @@ def test_wider_ranges_weigh_more():
     assert heldout.scores(curve)["interpolation"] == pytest.approx(0.4 / 0.5)
 
 
+def _question_curves(set_interp_seeds=()):
+    """π_m (the arc) and sparse2 on the same per-seed rates; sparse2 gets 0 successes in
+    the interpolation ranges for the seeds ``set_interp_seeds``, and a third seed."""
+    s = _curve(train_yaws=SPARSE["sparse2"], with_seed3=True)
+    for k, p in enumerate(s["points"]):
+        for seed in set_interp_seeds:
+            if 2 <= k <= 9:
+                p["by_seed"][seed] = 0.0
+        p["episodes_by_seed"] = {seed: 10 for seed in p["by_seed"]}
+    return {("t", "door", "bc_multiview", "multiview", 200): _curve(train_yaw_range=MULTIVIEW_YAW_BOUNDS),
+            ("t", "door", "bc_sparse2", "sparse2", 200): s}
+
+
+def test_the_held_out_questions_pair_each_set_with_pi_m_by_seed():
+    h1, h2 = heldout.questions(_question_curves(set_interp_seeds=(1, 2)))
+    assert (h1.key, h2.key, h1.source) == ("H1", "H2", findings.QUESTION)
+    (p1,), (p2,) = h1.parts, h2.parts
+    # between: pi_m's seeds score 44/80 and 58/80, the set's 0 and 0
+    assert p1.label == "Door: sparse2" and p1.demos == 200 and p1.seeds == [1, 2]
+    assert p1.values == pytest.approx([-0.55, -0.725]) and p1.episodes == [80, 80]
+    assert p1.mean == pytest.approx(-0.6375) and p1.hi == pytest.approx(-0.6375 + 0.175)
+    assert p1.verdict == findings.NOT_REPRODUCED and h1.verdict == findings.NOT_REPRODUCED
+    assert any(n.startswith("8 ranges: [-0.60, -0.50]") for n in p1.notes)
+    # beyond: the same rates, so 0 in both seeds; the set's third seed has no pi_m partner
+    assert p2.seeds == [1, 2] and p2.values == pytest.approx([0.0, 0.0]) and p2.episodes == [40, 40]
+    assert p2.verdict == findings.REPRODUCED
+    assert "seed 3: only S has every range; left out" in p2.notes
+    # one seed lower only: the interval straddles -delta
+    (p1,), _ = (f.parts for f in heldout.questions(_question_curves(set_interp_seeds=(1,))))
+    assert p1.values == pytest.approx([-0.55, 0.0]) and p1.verdict == findings.INCONCLUSIVE
+
+
+def test_the_held_out_questions_need_a_view_set_and_pi_m():
+    curves = _question_curves()
+    assert heldout.questions({k: c for k, c in curves.items() if k[2] == "bc_multiview"}) == []
+    h1, _ = heldout.questions({k: c for k, c in curves.items() if k[2] == "bc_sparse2"})
+    assert h1.verdict == findings.NO_DATA and "no demo count with OOD records" in h1.parts[0].notes[0]
+
+
 # --------------------------------------------------------------------------- report
 
 
@@ -267,5 +306,14 @@ def test_report_scores_and_plots_view_set_policies(tmp_path):
         assert im.size[0] > 400 and len(np.unique(np.asarray(im.convert("L")))) > 10
     with open(result["index_html"], encoding="utf-8") as f:
         assert "plots/t-door-heldout-200demos.png" in f.read()
-    # the findings still read π_m and π_f only
-    assert result["findings"] is not None
+    # the paper's findings read π_m and π_f only; the held-out questions follow them
+    (suite,) = result["findings"]
+    assert [f.key for f in suite.findings] == ["F1", "F2", "F3", "F4", "H1", "H2"]
+    with open(result["findings_md"], encoding="utf-8") as f:
+        md = f.read()
+    # every policy has the same rates, so the set loses nothing: both questions hold
+    assert "### H1: between the training views, a view set loses at most δ to π_m: **holds**" in md
+    assert "### H2: beyond the training views, a view set loses at most δ to π_m: **holds**" in md
+    assert "Question: a policy trained at a few base yaws" in md and "Paper: the benefits" in md
+    with open(result["index_html"], encoding="utf-8") as f:
+        assert '<span class="verdict v-reproduced">holds</span>' in f.read()

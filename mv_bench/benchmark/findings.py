@@ -37,6 +37,10 @@ YAW_TOL = 1e-6
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, NO_DATA = "reproduced", "not reproduced", "inconclusive", "no data"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE)
+#: where a finding's claim comes from: the paper, or a question of ours stated in advance
+PAPER, QUESTION = "Paper", "Question"
+#: how a question's verdicts read (a claim of ours is not "reproduced")
+QUESTION_WORDS = {REPRODUCED: "holds", NOT_REPRODUCED: "does not hold"}
 PI_M, PI_F = "bc_multiview", "bc_fixed"
 TASK_NAMES = {"door": "Door", "pick_and_insert": "PickAndInsert", "lift": "Lift", "stack": "Stack",
               "drawer": "Drawer"}
@@ -167,13 +171,16 @@ class Part:
 class Finding:
     """One of the paper's findings: ``key`` ("F1"), ``title``, the paper's ``claim`` (a
     quote or close paraphrase with its section), its ``parts`` and the combined
-    ``verdict``."""
+    ``verdict``. ``source`` :data:`PAPER`, or :data:`QUESTION` for a question of ours with
+    a claim stated in advance (the held-out questions), whose verdicts read holds / does
+    not hold (:data:`QUESTION_WORDS`)."""
 
     key: str
     title: str
     claim: str
     parts: list
     verdict: str = NO_DATA
+    source: str = PAPER
 
     def finish(self) -> "Finding":
         self.verdict = combine(p.verdict for p in self.parts)
@@ -407,6 +414,6 @@ def findings(records: list) -> list:
 
 
 __all__ = ["DELTA", "Z", "MIN_SEEDS", "FAR_ABS_YAW", "REPRODUCED", "NOT_REPRODUCED", "INCONCLUSIVE", "NO_DATA",
-           "VERDICTS", "mean_se", "interval", "Rule", "SUPERIORITY", "BOUNDED_LOSS", "EQUIVALENCE", "COMBINE_TEXT",
+           "VERDICTS", "PAPER", "QUESTION", "QUESTION_WORDS", "mean_se", "interval", "Rule", "SUPERIORITY", "BOUNDED_LOSS", "EQUIVALENCE", "COMBINE_TEXT",
            "combine", "Part", "Finding", "SuiteFindings", "paired_difference", "view_part", "yaw_groups", "ood_part",
            "suite_findings", "findings"]

@@ -19,7 +19,10 @@ INTRO = (f"Computed by mv-bench report from the eval records only, by the rules 
          f"rate minus π_f's (seed s) on the same episodes (same env seed, episode index and base yaw). F3: per seed, "
          f"a contrast of one policy's success over groups of yaw ranges. Then the mean ± 2 SE over seeds, with "
          f"SE = sd(ddof=1)/√n and δ = {FD.DELTA:.2f}. With few seeds, ±2 SE is narrower than a 95% interval. "
-         f"\"no data\" is not a verdict: it means the records lack something the quantity needs.")
+         f"\"no data\" is not a verdict: it means the records lack something the quantity needs. A suite with view "
+         f"sets adds the held-out questions H1 and H2 (ours, stated before the held-out run): per seed, a view set's "
+         f"success between (H1) or beyond (H2) its training yaws minus π_m's, by the bounded-loss rule; they read "
+         f"holds / does not hold / inconclusive.")
 CSS = """
 .verdict{font-weight:600;padding:0 .35rem;border-radius:3px;white-space:nowrap}
 .v-reproduced{background:#d3f0d8;color:#0b5d1e}.v-not-reproduced{background:#f8d7da;color:#842029}
@@ -40,13 +43,19 @@ def _episodes_text(episodes: list) -> str:
     return str(episodes[0]) if len(set(episodes)) == 1 else ", ".join(str(n) for n in episodes)
 
 
-def part_cells(part: FD.Part) -> list:
-    """One part's plain-text cells after :data:`PART_HEADER`."""
+def verdict_text(verdict: str, source: str = FD.PAPER) -> str:
+    """A verdict as it reads for a finding of ``source`` (a question's: holds / does not hold)."""
+    return FD.QUESTION_WORDS.get(verdict, verdict) if source == FD.QUESTION else verdict
+
+
+def part_cells(part: FD.Part, source: str = FD.PAPER) -> list:
+    """One part's plain-text cells after :data:`PART_HEADER` (``source``: its finding's)."""
     per_seed = ", ".join(f"s{s} {_num(v)}" for s, v in zip(part.seeds, part.values)) or "—"
     two_se = None if part.se is None else FD.Z * part.se
     ci = "n/a" if part.lo is None else f"[{_num(part.lo)}, {_num(part.hi)}]"
     return [part.label, part.quantity, "—" if part.demos is None else str(part.demos), str(len(part.values)),
-            per_seed, _episodes_text(part.episodes), _num(part.mean), _num(two_se, sign=False), ci, part.verdict]
+            per_seed, _episodes_text(part.episodes), _num(part.mean), _num(two_se, sign=False), ci,
+            verdict_text(part.verdict, source)]
 
 
 def rule_lines(finding: FD.Finding) -> list:
@@ -69,8 +78,8 @@ def summary_lines(model: list) -> list:
     for sf in model:
         where = f"[{sf.suite}] " if sf.suite is not None else ""
         for f in sf.findings:
-            parts = ", ".join(f"{p.label}: {p.verdict}" for p in f.parts)
-            lines.append(f"{where}{f.key} {f.title}: {f.verdict} ({parts})")
+            parts = ", ".join(f"{p.label}: {verdict_text(p.verdict, f.source)}" for p in f.parts)
+            lines.append(f"{where}{f.key} {f.title}: {verdict_text(f.verdict, f.source)} ({parts})")
     return lines
 
 
@@ -92,13 +101,15 @@ def markdown(model: list) -> str:
     out = [f"# {TITLE}", "", INTRO, ""]
     for sf in model:
         out += [f"## {_suite_heading(sf)}", "",
-                md_table(["Finding", "Verdict"], [[f"{f.key}: {f.title}", f.verdict] for f in sf.findings]), ""]
+                md_table(["Finding", "Verdict"], [[f"{f.key}: {f.title}", verdict_text(f.verdict, f.source)]
+                                                  for f in sf.findings]), ""]
         for f in sf.findings:
-            out += [f"### {f.key}: {f.title}: **{f.verdict}**", "", f"Paper: {f.claim}.", ""]
+            out += [f"### {f.key}: {f.title}: **{verdict_text(f.verdict, f.source)}**", "", f"{f.source}: {f.claim}.",
+                    ""]
             out += [f"- Rule ({kind.replace('_', ' ')}): {text}." for kind, text in rule_lines(f)]
             if len(f.parts) > 1:
                 out.append(f"- The finding: {FD.COMBINE_TEXT}.")
-            out += ["", md_table(PART_HEADER, [part_cells(p) for p in f.parts]), ""]
+            out += ["", md_table(PART_HEADER, [part_cells(p, f.source) for p in f.parts]), ""]
             found = notes(f)
             if found:
                 out += ["Notes:", ""] + [f"- {label}: {md_cell(n)}" for label, n in found] + [""]
@@ -119,8 +130,9 @@ def _h(text) -> str:
     return out
 
 
-def verdict_html(verdict: str) -> str:
-    return f'<span class="verdict v-{verdict.replace(" ", "-")}">{_h(verdict)}</span>'
+def verdict_html(verdict: str, source: str = FD.PAPER) -> str:
+    """A verdict's badge: coloured by the verdict, worded for ``source``."""
+    return f'<span class="verdict v-{verdict.replace(" ", "-")}">{_h(verdict_text(verdict, source))}</span>'
 
 
 def section_html(model: list) -> str:
@@ -129,7 +141,7 @@ def section_html(model: list) -> str:
     for sf in model:
         heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, escape)
         out.append(f"<h3>{heading}</h3>")
-        out.append(html_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict)]
+        out.append(html_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict, f.source)]
                                                    for f in sf.findings]))
         for f in sf.findings:
             rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
@@ -137,17 +149,17 @@ def section_html(model: list) -> str:
                 rules += f"<li>The finding: {_h(FD.COMBINE_TEXT)}.</li>"
             rows = []
             for p in f.parts:
-                cells = [_h(c) for c in part_cells(p)]
-                cells[-1] = verdict_html(p.verdict)
+                cells = [_h(c) for c in part_cells(p, f.source)]
+                cells[-1] = verdict_html(p.verdict, f.source)
                 rows.append(cells)
             found = notes(f)
             note_html = ("<ul class=\"note\">" + "".join(f"<li>{_h(label)}: {_h(n)}</li>" for label, n in found)
                          + "</ul>") if found else ""
-            out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict)}</h4>'
-                       f'<p class="note">Paper: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
+            out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict, f.source)}</h4>'
+                       f'<p class="note">{_h(f.source)}: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
                        f"{html_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
     return "\n".join(out)
 
 
-__all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
+__all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "verdict_text", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
            "verdict_html", "section_html"]

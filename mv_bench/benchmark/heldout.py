@@ -21,11 +21,19 @@ ranges weighted by range width (the view-robustness score restricted to the clas
 equal widths, the plain mean of the ranges' rates). A seed without a record for every
 range of the class is left out of it. The scores are then summarised over seeds as mean
 ± 2 SE, SE = sd(ddof=1) / √n (:func:`mv_bench.benchmark.findings.mean_se`); no SE with
-one seed. This module is statistics only; the report's tables and plots use it.
+one seed.
+
+The held-out questions (:func:`questions`; docs/benchmark.md, "Held-out questions and
+their verdict rules") compare each view set S with π_m, per BC seed: H1 over the ranges
+that are interpolation for both, H2 over those that are extrapolation for both, by the
+bounded-loss rule at δ. They are :class:`~mv_bench.benchmark.findings.Finding` objects
+with ``source`` "Question", so ``findings.md`` lists them after the paper's findings.
+
+This module is statistics only; the report's tables, plots and findings use it.
 """
 from __future__ import annotations
 
-from mv_bench.benchmark.findings import Z, mean_se
+from mv_bench.benchmark.findings import BOUNDED_LOSS, PI_M, QUESTION, TASK_NAMES, Z, Finding, Part, mean_se
 
 #: tolerance for comparing a range's midpoint with the hull (radians)
 YAW_TOL = 1e-6
@@ -73,7 +81,12 @@ def seed_scores(points: list, train: dict, kind: str) -> dict:
     """{seed: width-weighted mean success over the ``kind`` ranges} of an OOD curve's
     ``points`` (each with ``lo``, ``hi`` and ``by_seed`` {seed: rate}); seeds missing one
     of those ranges are left out; {} when no range is of that kind."""
-    chosen = [p for p in points if classify(p["lo"], p["hi"], train) == kind]
+    return _weighted_by_seed([p for p in points if classify(p["lo"], p["hi"], train) == kind])
+
+
+def _weighted_by_seed(chosen: list) -> dict:
+    """{seed: width-weighted mean of ``by_seed`` over the points ``chosen``} for the seeds
+    that every chosen point has; {} for no points."""
     if not chosen:
         return {}
     seeds = set.intersection(*(set(p["by_seed"]) for p in chosen))
@@ -115,5 +128,73 @@ def training_yaws_text(curve: dict) -> str | None:
     return "{" + ", ".join(f"{y:+.2f}" for y in train["yaws"]) + "}"
 
 
+# --------------------------------------------------------------------------- held-out questions
+
+
+def _seed_order(seed):
+    return (seed is None, str(seed))
+
+
+def set_part(curve_set: dict, curve_m: dict, kind: str, label: str, task: str, demos) -> Part:
+    """One view set against π_m in class ``kind``: per seed that both curves have on every
+    range of the class for both, the set's width-weighted success minus π_m's; finished
+    with the bounded-loss rule."""
+    quantity = f"S − π_m, {kind}"
+    part = Part(label=label, quantity=quantity, task=task, rule=BOUNDED_LOSS, demos=demos)
+    train_s, train_m = training_yaws(curve_set), training_yaws(curve_m)
+    if train_s is None or train_m is None:
+        part.notes.append("the records do not name one set of training yaws for both policies")
+        return part
+    ranges = {(p["lo"], p["hi"]) for p in curve_set["points"] if classify(p["lo"], p["hi"], train_s) == kind}
+    ranges &= {(p["lo"], p["hi"]) for p in curve_m["points"] if classify(p["lo"], p["hi"], train_m) == kind}
+    if not ranges:
+        part.notes.append(f"no yaw range is {kind} for both policies")
+        return part
+    chosen_s = [p for p in curve_set["points"] if (p["lo"], p["hi"]) in ranges]
+    chosen_m = [p for p in curve_m["points"] if (p["lo"], p["hi"]) in ranges]
+    part.notes.append(f"{len(ranges)} ranges: " + ", ".join(f"[{lo:+.2f}, {hi:+.2f}]" for lo, hi in sorted(ranges)))
+    by_s, by_m = _weighted_by_seed(chosen_s), _weighted_by_seed(chosen_m)
+    for seed in sorted(set(by_s) ^ set(by_m), key=_seed_order):
+        part.notes.append(f"seed {seed}: only {'S' if seed in by_s else 'π_m'} has every range; left out")
+    for seed in sorted(set(by_s) & set(by_m), key=_seed_order):
+        part.seeds.append(seed)
+        part.values.append(by_s[seed] - by_m[seed])
+        part.episodes.append(int(sum(p.get("episodes_by_seed", {}).get(seed, 0) for p in chosen_s)))
+    if not part.values:
+        part.notes.append("no seed has every range for both policies")
+    return part.finish()
+
+
+def questions(curves: dict) -> list:
+    """H1 and H2 (finished :class:`Finding`, ``source`` "Question") for one suite's OOD
+    curves (:func:`mv_bench.benchmark.report_model.ood_curves`, keyed (suite, task, policy,
+    train_view, demos)): a part per task and view-set policy, at the largest demo count
+    where both it and π_m have a curve; [] when the curves hold no view-set policy."""
+    sets = sorted({(task, policy) for (_, task, policy, _, _), c in curves.items() if c.get("train_yaws")})
+    if not sets:
+        return []
+    by_key = {(task, policy, demos): c for (_, task, policy, _, demos), c in curves.items()}
+    found = []
+    for key, kind, title, claim in (
+            ("H1", INTERPOLATION, "between the training views, a view set loses at most δ to π_m",
+             "a policy trained at a few base yaws does between them about as well as π_m, trained on the whole arc"),
+            ("H2", EXTRAPOLATION, "beyond the training views, a view set loses at most δ to π_m",
+             "a policy trained at a few base yaws does beyond them about as well as π_m")):
+        parts = []
+        for task, policy in sets:
+            label = f"{TASK_NAMES.get(task, task)}: {policy.removeprefix('bc_')}"
+            both = sorted({d for (t, p, d) in by_key if (t, p) == (task, policy)}
+                          & {d for (t, p, d) in by_key if (t, p) == (task, PI_M)}, key=lambda d: (d is None, d or 0))
+            if not both:
+                part = Part(label=label, quantity=f"S − π_m, {kind}", task=task, rule=BOUNDED_LOSS)
+                part.notes.append("no demo count with OOD records of both the set and π_m")
+                parts.append(part)
+                continue
+            demos = both[-1]
+            parts.append(set_part(by_key[(task, policy, demos)], by_key[(task, PI_M, demos)], kind, label, task, demos))
+        found.append(Finding(key, title, claim, parts, source=QUESTION).finish())
+    return found
+
+
 __all__ = ["YAW_TOL", "INTERPOLATION", "EXTRAPOLATION", "CLASSES", "SCORE_FIELDS", "training_yaws", "hull",
-           "classify", "seed_scores", "scores", "training_yaws_text"]
+           "classify", "seed_scores", "scores", "training_yaws_text", "set_part", "questions"]

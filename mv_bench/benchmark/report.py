@@ -8,7 +8,8 @@ Output, in ``--out``::
     leaderboard.md        provenance line, the leaderboard and the view-robustness table
     findings.md           the paper's findings F1-F4: per-seed paired differences, mean
                           ± 2 SE and a verdict by the rules of docs/benchmark.md
-                          (:mod:`mv_bench.benchmark.findings`)
+                          (:mod:`mv_bench.benchmark.findings`); with view sets, also the
+                          held-out questions H1, H2 (:mod:`mv_bench.benchmark.heldout`)
     leaderboard.csv       one row per (suite, task, policy, train_view, eval_view, demos)
     robustness.csv        one row per (suite, task, policy, demos)
     training.csv          one row per trained policy (the ``train`` records): epochs, best
@@ -45,7 +46,8 @@ Modules (in mv_bench.benchmark), each of the outputs rendered from one row model
     report_plots    plots/*.png
     report_page     index.html: the same tables in HTML, plots, videos, feature analyses
     findings        F1-F4; findings_render: findings.md and the page's Findings section
-    heldout         interpolation / extrapolation scores; heldout_plot: their plot
+    heldout         interpolation / extrapolation scores, the held-out questions H1 and H2;
+                    heldout_plot: their plot
     markup          Markdown and HTML tables and escaping, shared by all of them
 """
 from __future__ import annotations
@@ -55,6 +57,7 @@ import sys
 
 from mv_bench.benchmark import findings as _findings
 from mv_bench.benchmark import findings_render as _findings_render
+from mv_bench.benchmark import heldout as _heldout
 from mv_bench.benchmark.records import RecordError, load_records
 from mv_bench.benchmark.report_model import (LEADERBOARD_FIELDS, POLICY_NAMES, ROBUSTNESS_FIELDS, TRAINING_FIELDS,
                                              check, label, leaderboard, ood_curves, provenance, robustness, training,
@@ -108,6 +111,8 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     write_csv(training_path, TRAINING_FIELDS, trained)
     plots = make_plots(os.path.join(out_dir, "plots"), rows, curves)
     found = _findings.findings(records)
+    for sf in found:
+        sf.findings += _heldout.questions({k: c for k, c in curves.items() if k[0] == sf.suite})
     findings_path = _write(os.path.join(out_dir, "findings.md"), _findings_render.markdown(found))
     index = _write(os.path.join(out_dir, "index.html"),
                    page(records, rows, robust, plots, prov, out_dir, trained, _findings_render.section_html(found)))

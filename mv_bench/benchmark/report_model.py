@@ -115,7 +115,8 @@ def leaderboard(records: list) -> list:
 def ood_curves(records: list) -> dict:
     """The OOD sweep (eval records with a ``yaw_range``) per (suite, task, policy,
     train_view, demos): a dict with ``points`` (sorted by range: lo, hi, mean over seeds,
-    2σ or None, seeds, episodes, ``by_seed`` {seed: rate}), ``train_yaw_ranges`` (the
+    2σ or None, seeds, episodes, ``by_seed`` {seed: rate}, ``episodes_by_seed``
+    {seed: episodes}), ``train_yaw_ranges`` (the
     distinct training ranges the records name) and ``train_yaws`` (the distinct training
     yaw sets of view-set records; empty for the others)."""
     by_range = {}
@@ -128,10 +129,13 @@ def ood_curves(records: list) -> dict:
         points = []
         for (lo, hi), group in sorted(ranges.items()):
             rates, episodes, _ = _seed_rates(group)
-            by_seed = {seed: _seed_rates([r for r in group if r.get("seed") == seed])[0][0]
-                       for seed in {r.get("seed") for r in group}}
+            by_seed, episodes_by_seed = {}, {}
+            for seed in {r.get("seed") for r in group}:
+                seed_rate, seed_episodes, _ = _seed_rates([r for r in group if r.get("seed") == seed])
+                by_seed[seed], episodes_by_seed[seed] = seed_rate[0], seed_episodes
             points.append({"lo": lo, "hi": hi, "mean": float(np.mean(rates)), "band": _band(rates),
-                           "seeds": len(rates), "episodes": episodes, "by_seed": by_seed})
+                           "seeds": len(rates), "episodes": episodes, "by_seed": by_seed,
+                           "episodes_by_seed": episodes_by_seed})
         train = sorted({tuple(float(v) for v in r["train_yaw_range"])
                         for group in ranges.values() for r in group if r.get("train_yaw_range") is not None})
         yaw_sets = sorted({tuple(float(v) for v in r["train_yaws"])
