@@ -242,6 +242,21 @@ def test_schedule_never_puts_more_than_a_whole_gpu_of_jobs_on_a_gpu(tmp_path):
         schedule(jobs, set(), FakeBackend(), cpus=8, gpus=0, progress=False)
 
 
+def test_schedule_starts_collections_then_trainings_then_evaluations(tmp_path):
+    # two view sets beside both views: in todo order a set's collection comes after the
+    # first policies' evaluations; the schedule starts every ready collection first
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], seeds=[1], view_sets={"a": [-0.5, 0.1], "b": [0.0, 0.2]})))
+    first_eval = next(k for k, j in enumerate(jobs) if j.kind == "eval")
+    assert any(j.kind == "collect" for j in jobs[first_eval:])  # the order the schedule has to fix
+    backend = FakeBackend()
+    started = []
+    submit = backend.submit
+    backend.submit = lambda job, gpu=None: started.append(job.kind) or submit(job, gpu)
+    outcome = schedule(jobs, set(), backend, cpus=1, progress=False)
+    assert sorted(outcome["done"]) == sorted(j.id for j in jobs) and not outcome["failed"]
+    assert started == sorted(started, key=records.KINDS.index)
+
+
 def test_local_backend_shows_a_job_only_its_gpu(tmp_path, monkeypatch):
     seen = []
 

@@ -173,7 +173,9 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
              poll_s: float = 1.0) -> dict:
     """Run ``todo`` on ``backend``: a job starts when its dependencies are finished, its
     cores fit in ``cpus`` (a job wider than ``cpus`` runs alone) and its GPU share fits on
-    one of ``gpus`` GPUs (:class:`GpuPool`). Returns {"done": [ids], "failed": {id:
+    one of ``gpus`` GPUs (:class:`GpuPool`). Of the jobs that could start, collections go
+    first, then trainings, then evaluations, so that a suite's last datasets are not
+    collected behind the evaluations of its first policies. Returns {"done": [ids], "failed": {id:
     message}, "skipped": [ids whose dependency failed]}.
 
     ``progress``: a bar per job kind. With ``epochs`` (``job -> (epochs finished, most
@@ -199,7 +201,9 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
     waiting, running, free = list(todo), {}, cpus
     try:
         while waiting or running:
-            for job in list(waiting):
+            # a ready collection before a training before an evaluation: the ones that
+            # unblock the most work start first (a stable sort: todo order within a kind)
+            for job in sorted(waiting, key=lambda j: KINDS.index(j.kind)):
                 if any(dep in failed or dep in skipped for dep in job.deps):
                     waiting.remove(job)
                     skipped.append(job.id)
