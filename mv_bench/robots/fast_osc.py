@@ -54,6 +54,7 @@ import numba
 import numpy as np
 from robosuite.controllers.composite.composite_controller import CompositeController
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
+from robosuite.utils import transform_utils as T
 
 __all__ = ["FastOSC", "use_fast_osc", "is_fast_osc"]
 
@@ -466,6 +467,51 @@ class FastOSC(OperationalSpaceController):
             self.goal_ori = _f64(self.goal_ori)
             self.kp = _f64(self.kp)
             self.kd = _f64(self.kd)
+
+    def lean_goal_reason(self):
+        """None if :meth:`set_goal_lean` computes the goal itself, else why it hands it to
+        ``set_goal`` (robosuite's code)."""
+        if not self._fast_ok:
+            return "off the fast path"
+        if self.impedance_mode != "fixed" or self.input_type != "delta":
+            return f"impedance_mode={self.impedance_mode!r}, input_type={self.input_type!r}"
+        if self.position_limits is not None or self.orientation_limits is not None:
+            return "position or orientation limits"
+        if self._goal_update_mode not in ("achieved", "desired"):
+            return f"goal_update_mode={self._goal_update_mode!r}"
+        if self.goal_pos is None or self.goal_ori is None or (self.input_ref_frame == "base" and self.origin_pos is None):
+            return "no goal or origin yet"
+        return None
+
+    def set_goal_lean(self, action):
+        """The goal that ``set_goal(action)`` sets, with the same numpy operations on the same
+        values (so the same bits), less the work whose results robosuite discards (the
+        quaternion of ``mat2pose``, a second inverse of the same origin pose). Runs in the
+        fused policy step (``MVPandaRobot.fused_policy_step``); ``set_goal`` where
+        ``lean_goal_reason`` is not None.
+
+        ``action``: the arm's part of the policy action (``control_dim``, in [input_min,
+        input_max] after clipping): a position delta (metres after scaling) and, with
+        ``control_ori``, an axis-angle delta (radians), in the ``input_ref_frame``. Sets
+        ``goal_pos`` (metres) and ``goal_ori`` (3x3) in that frame."""
+        if self.lean_goal_reason() is not None:
+            return self.set_goal(action)
+        self.update()
+        scaled = self.scale_action(action)
+        rotation = T.quat2mat(T.axisangle2quat(scaled[3:6] if self.use_ori is True else np.zeros(3)))
+        if self._goal_update_mode == "desired":
+            pos, ori = self.goal_pos, self.goal_ori
+        elif self.input_ref_frame == "base":
+            # the reference site's pose in the base frame: inv(T_W_base) @ T_W_site
+            origin_inv = T.pose_inv(T.make_pose(self.origin_pos, self.origin_ori))
+            point = np.eye(4)
+            point[:3, 3] = self.ref_pos
+            pos = origin_inv.dot(point)[:3, 3]
+            ori = origin_inv.dot(T.make_pose(self.ref_pos, self.ref_ori_mat))[:3, :3]
+        else:
+            pos, ori = self.ref_pos, self.ref_ori_mat
+        self.goal_pos = _f64(pos + scaled[0:3])
+        self.goal_ori = _f64(np.dot(rotation, ori))
 
     def reset_goal(self, goal_update_mode="achieved"):
         super().reset_goal(goal_update_mode)

@@ -24,6 +24,8 @@ from copy import deepcopy
 
 import numpy as np
 from robosuite.controllers import load_composite_controller_config
+from robosuite.controllers.composite.composite_controller import CompositeController
+from robosuite.controllers.parts.gripper.simple_grip import SimpleGripController
 from robosuite.models.bases import register_base
 from robosuite.models.bases.mobile_base_model import MobileBaseModel
 from robosuite.models.grippers import register_gripper
@@ -31,10 +33,11 @@ from robosuite.models.grippers.panda_gripper import PandaGripper
 from robosuite.models.robots.manipulators.manipulator_model import ManipulatorModel
 from robosuite.robots import ROBOT_CLASS_MAPPING
 from robosuite.robots.fixed_base_robot import FixedBaseRobot
+from robosuite.utils import transform_utils as T
 from robosuite.utils.mjcf_utils import array_to_string, find_elements, new_element, xml_path_completion
 
 from mv_bench.robots import camera as cam
-from mv_bench.robots.fast_osc import use_fast_osc
+from mv_bench.robots.fast_osc import is_fast_osc, use_fast_osc
 from mv_bench.robots.placement import BasePose
 
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
@@ -307,6 +310,7 @@ class MVPandaRobot(FixedBaseRobot):
     def __init__(self, robot_type: str, composite_controller_config=None, **kwargs):
         if composite_controller_config is None:
             composite_controller_config = load_composite_controller_config(controller=DEFAULT_CONTROLLER)
+        self._deferred_pushes = []  # see fused_policy_step
         super().__init__(robot_type=robot_type, composite_controller_config=composite_controller_config, **kwargs)
         self.base_pose = BasePose(0.0, 0.0, 0.0, 0.0)
 
@@ -318,6 +322,16 @@ class MVPandaRobot(FixedBaseRobot):
         self._arm_ctrl_range = self.sim.model.actuator_ctrlrange[self._arm_actuators].T.copy()
         self._arm_origin_site = self.sim.model.site_name2id(f"{arm.naming_prefix}{arm.part_name}_center")
         self._action_dim = super().action_dim
+        if "right_gripper" in self.part_controllers:
+            self._grip_actuators = np.array(self._ref_actuators_indexes_dict["right_gripper"])
+            self._grip_ctrl_range = self.sim.model.actuator_ctrlrange[self._grip_actuators].T.copy()
+        # sensordata slices of the hand's force and torque sensors (what ee_force/ee_torque read)
+        model, sensors = self.sim.model, self.gripper["right"].important_sensors
+        self._ft_slices = []
+        for key in ("force_ee", "torque_ee"):
+            sid = model.sensor_name2id(sensors[key])
+            start = int(np.sum(model.sensor_dim[:sid]))
+            self._ft_slices.append(slice(start, start + int(model.sensor_dim[sid])))
 
     @property
     def action_dim(self):
@@ -338,6 +352,73 @@ class MVPandaRobot(FixedBaseRobot):
         arm.update_origin(data.site_xpos[self._arm_origin_site], data.site_xmat[self._arm_origin_site].reshape(3, 3))
         torques = arm.run_controller()
         data.ctrl[self._arm_actuators] = np.clip(torques, self._arm_ctrl_range[0], self._arm_ctrl_range[1])
+
+    def fused_policy_reason(self):
+        """None if :meth:`fused_policy_step` does what ``control(action, policy_step=True)``
+        does (all but the arm's torques), else why not: it covers robosuite's basic
+        composite controller with FastOSC on the arm and the simple grip controller, no
+        interpolator, on the gripper, both enabled."""
+        composite = self.composite_controller
+        if type(composite) is not CompositeController or list(self.part_controllers) != ["right", "right_gripper"]:
+            return "not the basic composite controller of one arm and its gripper"
+        if not is_fast_osc(self.part_controllers["right"]):
+            arm = self.part_controllers["right"]
+            return f"arm controller off FastOSC's fast path ({getattr(arm, 'fast_path_reason', type(arm).__name__)})"
+        grip = self.part_controllers["right_gripper"]
+        if type(grip) is not SimpleGripController or grip.interpolator is not None:
+            return "gripper controller other than robosuite's simple grip without interpolator"
+        if not all(self._enabled_parts.get(part, False) for part in ("right", "right_gripper")):
+            return "arm or gripper disabled"
+        return None
+
+    def fused_policy_step(self, action):
+        """The policy substep's control (``control(action, policy_step=True)``), after its
+        ``mj_step1``, less the arm's torques, which ``FusedStepMixin``'s compiled loop
+        computes and writes next: the arm's origin (base-site pose) and goal
+        (``FastOSC.set_goal_lean``), the gripper's command into ``ctrl`` (robosuite's
+        gripper code), and the proprioceptive buffers' pushes, recorded and applied when a
+        buffer is next read (``_apply_deferred_pushes``). Same values as robosuite's code;
+        only where :meth:`fused_policy_reason` is None."""
+        assert len(action) == self.action_dim, "environment got invalid action dimension -- expected {}, got {}".format(
+            self.action_dim, len(action)
+        )
+        composite = self.composite_controller
+        composite.update_state()
+        split = composite._action_split_indexes
+        arm, grip = self.part_controllers["right"], self.part_controllers["right_gripper"]
+        start, end = split["right"]
+        arm.set_goal_lean(action[start:end])
+        start, end = split["right_gripper"]
+        grip.set_goal(self.gripper["right"].format_action(action[start:end]))
+        data = self.sim.data
+        data.ctrl[self._grip_actuators] = np.clip(grip.run_controller(), self._grip_ctrl_range[0], self._grip_ctrl_range[1])
+        sensordata = data.sensordata
+        self._deferred_pushes.append((
+            self._joint_positions, np.array(action), self.torques,
+            *(np.array(sensordata[s]) for s in self._ft_slices),
+            arm.ref_pos.copy(), arm.ref_ori_mat.copy(), arm._ref_vel6.copy(),
+        ))  # fmt: skip
+
+    def _apply_deferred_pushes(self):
+        """Push the values recorded by :meth:`fused_policy_step` into robosuite's buffers, in
+        order, as ``FixedBaseRobot.control`` pushes them at a policy step (with its
+        end-effector acceleration estimate: the mean of the last ten velocity differences)."""
+        pending, self._deferred_pushes = self._deferred_pushes, []
+        for qpos, action, torques, force, torque, ref_pos, ref_ori_mat, vel in pending:
+            self.recent_qpos.push(qpos)
+            self.recent_actions.push(action)
+            self.recent_torques.push(torques)
+            self.recent_ee_forcetorques["right"].push(np.concatenate((force, torque)))
+            self.recent_ee_pose["right"].push(np.concatenate((ref_pos, T.mat2quat(ref_ori_mat))))
+            self.recent_ee_vel["right"].push(vel)
+            self.recent_ee_vel_buffer["right"].push(vel)
+            diffs = np.vstack([
+                self.recent_ee_acc["right"].current,
+                self.control_freq * np.diff(self.recent_ee_vel_buffer["right"].buf, axis=0),
+            ])  # fmt: skip
+            self.recent_ee_acc["right"].push(
+                np.array([np.convolve(col, np.ones(10) / 10.0, mode="valid")[0] for col in diffs.transpose()])
+            )
 
     def setup_references(self):
         super().setup_references()
@@ -379,5 +460,32 @@ class MVPandaRobot(FixedBaseRobot):
         cam_id = self.sim.model.camera_name2id(self.camera_name)
         return cam.optical_pose_from_mujoco(self.sim.data.cam_xpos[cam_id], self.sim.data.cam_xmat[cam_id])
 
+
+#: robosuite's proprioceptive buffers, which ``FixedBaseRobot.control`` pushes at each policy step
+_POLICY_BUFFERS = ("recent_qpos", "recent_actions", "recent_torques", "recent_ee_forcetorques", "recent_ee_pose",
+                   "recent_ee_vel", "recent_ee_vel_buffer", "recent_ee_acc")
+
+
+def _deferred_buffer(name):
+    """A property for robosuite's buffer attribute ``name`` of MVPandaRobot: reading or
+    replacing it first applies the pushes that ``fused_policy_step`` recorded, so every
+    read sees what robosuite's code would have left there."""
+    key = "_" + name
+
+    def get(self):
+        if self.__dict__.get("_deferred_pushes"):
+            self._apply_deferred_pushes()
+        return self.__dict__.get(key)
+
+    def set(self, value):
+        if self.__dict__.get("_deferred_pushes"):
+            self._apply_deferred_pushes()
+        self.__dict__[key] = value
+
+    return property(get, set, doc=f"robosuite's ``{name}``, with the fused policy steps' pushes applied")
+
+
+for _name in _POLICY_BUFFERS:
+    setattr(MVPandaRobot, _name, _deferred_buffer(_name))
 
 ROBOT_CLASS_MAPPING["MVPanda"] = MVPandaRobot

@@ -47,7 +47,7 @@ from numba import types
 from numba.extending import intrinsic
 from robosuite.environments.robot_env import RobotEnv
 
-from mv_bench.robots.fast_osc import _NULLSPACE_KP, _NULLSPACE_KV, _gather_state, _osc_torques, is_fast_osc
+from mv_bench.robots.fast_osc import _NULLSPACE_KP, _NULLSPACE_KV, _gather_state, _osc_torques
 from mv_bench.robots.mv_panda import MVPandaRobot
 
 __all__ = ["FusedStepMixin"]
@@ -108,18 +108,20 @@ def _call_jac_site(typingctx, fn, m, d, jacp, jacr, site):
 # The C functions' addresses are arguments, not compiled-in constants: the kernel can be cached.
 @numba.njit(cache=True, error_model="numpy")
 def _substep_loop(
-    fn_step1, fn_step2, fn_jac_site, m, d, k0, n,
+    fn_step1, fn_step2, fn_jac_site, m, d, k0, n, k0_after_step1,
     qpos, qvel, qM, qfrc_bias, site_xpos, site_xmat, ctrl,
     m_src, qpos_idx, qvel_idx, sid, base_sid, base_moving, jac6, jacb,
     ref_pos, ref_ori_mat, ref_vel6, J_full, joint_pos, joint_vel, mass_matrix,
     origin_pos, origin_ori, goal_pos, goal_ori, base_frame, kp, kd, q0, uncouple,
     act_idx, ctrl_lo, ctrl_hi, torques,
 ):  # fmt: skip
-    """Substeps ``k0 .. n-1`` of a control step, each what robosuite's step does at a
-    substep that is not the policy step, with ``MVPandaRobot.control``'s arm update:
-    ``mj_step1``; arm state (``FastOSC.update``); base-site pose as the controller origin
-    (``update_origin``); OSC torques (``FastOSC.run_controller``); torques clipped to the
-    actuators' ``ctrl`` range (N m); ``mj_step2``.
+    """Substeps ``k0 .. n-1`` of a control step, each what robosuite's step does to the
+    arm at a substep, with ``MVPandaRobot.control``'s arm update: ``mj_step1``; arm state
+    (``FastOSC.update``); base-site pose as the controller origin (``update_origin``); OSC
+    torques (``FastOSC.run_controller``); torques clipped to the actuators' ``ctrl`` range
+    (N m); ``mj_step2``. ``k0_after_step1``: substep ``k0`` has had its ``mj_step1`` (the
+    policy substep, whose goals and gripper command Python has just set) and starts at
+    the arm state.
 
     ``fn_*``: addresses of MuJoCo's C functions (``_mujoco_c_addresses``). ``m``, ``d``:
     addresses of the mjModel and mjData that the arrays belong to. The
@@ -133,7 +135,8 @@ def _substep_loop(
     jacb_p = np.uint64(jacb.ctypes.data)
     half = np.uint64(3 * jac6.shape[1] * 8)  # bytes from the translational to the rotational rows
     for k in range(k0, n):
-        _call_step(fn_step1, m, d)
+        if k > k0 or not k0_after_step1:
+            _call_step(fn_step1, m, d)
         _call_jac_site(fn_jac_site, m, d, jac6_p, jac6_p + half, np.int32(sid))
         _gather_state(
             jac6, qvel, qpos, qM, m_src, qpos_idx, qvel_idx, site_xpos, site_xmat, sid,
@@ -191,29 +194,27 @@ class FusedStepMixin:
             return f"{type(self).__name__} overrides _pre_action"
         if len(self.robots) != 1 or getattr(self.robots[0].control, "__func__", None) is not MVPandaRobot.control:
             return "not one MVPandaRobot (or one with its own control)"
-        arm = self.robots[0].part_controllers["right"]
-        if not is_fast_osc(arm):
-            return f"arm controller off FastOSC's fast path ({getattr(arm, 'fast_path_reason', type(arm).__name__)})"
+        reason = self.robots[0].fused_policy_reason()
+        if reason is not None:
+            return reason
         d = self.sim.data._data
         if 2 * d.maxuse_arena > d.narena:
             return "MjData peak arena-and-stack use above half of narena"
         return None
 
     def step(self, action):
-        """robosuite's ``step`` (``MujocoEnv.step``) with the substeps after the policy step
-        fused; same results, same errors."""
+        """robosuite's ``step`` (``MujocoEnv.step``) with the policy substep's goals and
+        gripper command set by ``MVPandaRobot.fused_policy_step`` and every substep's arm
+        torques and physics in the compiled loop; same results, same errors."""
         if self.fused_step_reason() is not None:
             return super().step(action)
         if self.done:
             raise ValueError("executing action in terminated episode")
         self.timestep += 1
         n = int(self.control_timestep / self.model_timestep)
-        sim = self.sim
-        sim.step1()
-        self._pre_action(action, policy_step=True)
-        sim.step2()
-        self._update_observables()
-        self._fused_substeps(action, 1, n)
+        self.sim.step1()
+        self.robots[0].fused_policy_step(action)
+        self._fused_substeps(action, 0, n, after_step1=True)
         self.cur_time += self.control_timestep
         reward, done, info = self._post_action(action)
         if self.viewer is not None and self.renderer != "mujoco":
@@ -224,8 +225,10 @@ class FusedStepMixin:
         observations = self.viewer._get_observations() if self.viewer_get_obs else self._get_observations()
         return observations, reward, done, info
 
-    def _fused_substeps(self, action, k, n):
-        """Substeps ``k .. n-1`` (policy_step=False) of the current control step."""
+    def _fused_substeps(self, action, k, n, after_step1=False):
+        """Substeps ``k .. n-1`` of the current control step, from after substep ``k``'s
+        ``mj_step1`` where ``after_step1``; the arm's torques as at a substep that is not the
+        policy step (the goals are set before)."""
         robot = self.robots[0]
         arm = robot.part_controllers["right"]
         if arm._d is not self.sim.data._data:
@@ -241,7 +244,7 @@ class FusedStepMixin:
         kernel_did_last = False
         while k < n:
             code = _substep_loop(
-                *_C_FUNCTIONS, m._address, d._address, k, n,
+                *_C_FUNCTIONS, m._address, d._address, k, n, after_step1,
                 d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl,
                 arm._m_src, arm._qpos_idx, arm._qvel_idx, arm._sid, arm._base_sid, arm._base_moving,
                 arm._jac6, arm._jacb, arm.ref_pos, arm.ref_ori_mat, arm._ref_vel6, arm.J_full,
@@ -249,12 +252,16 @@ class FusedStepMixin:
                 arm.goal_pos, arm.goal_ori, arm.input_ref_frame == "base", arm.kp, arm.kd, arm.initial_joint,
                 bool(arm.uncoupling), act_idx, lo, hi, torques,
             )  # fmt: skip
+            after_step1 = False
             done_to, stopped_in_substep = divmod(code, 2)
             kernel_did_last = done_to > k and not stopped_in_substep
             k = done_to
             if stopped_in_substep:
                 # this substep's torques from the stock controller: robosuite's code from
-                # after its mj_step1 (the arm state is recomputed there, new_update is set)
+                # after its mj_step1, with the arm state read again from this substep's data
+                # (what robosuite's run_controller reads: at substep 0 the state the goal
+                # was set from, later the state after the previous substep's update)
+                arm.new_update = True
                 self._pre_action(action, policy_step=False)
                 self.sim.step2()
                 self._update_observables()
