@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mv_bench.experts import make_expert
-from mv_bench.tasks import TASKS, VIEWS, make_env
+from mv_bench.tasks import TASKS, VIEWS, make_env, task_class
 
 STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time")
 
@@ -60,6 +60,106 @@ def test_expert_episode_is_bit_identical(task, view):
                      "origin_pos", "origin_ori", "goal_pos", "goal_ori"):  # fmt: skip
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
         assert a.new_update and b.new_update
+        _assert_same_robot_bookkeeping(ref, fused)
+    finally:
+        ref.close()
+        fused.close()
+
+
+def _assert_same_robot_bookkeeping(ref, fused):
+    """robosuite's proprioceptive buffers (the fused env's deferred pushes applied on
+    reading) and the gripper's controller state are the reference's, bit for bit."""
+    a, b = ref.robots[0], fused.robots[0]
+    for name in ("recent_qpos", "recent_actions", "recent_ee_forcetorques", "recent_ee_pose", "recent_ee_vel",
+                 "recent_ee_vel_buffer", "recent_ee_acc"):  # fmt: skip
+        buf_a, buf_b = getattr(a, name), getattr(b, name)
+        if isinstance(buf_a, dict):
+            buf_a, buf_b = buf_a["right"], buf_b["right"]
+        for field in ("current", "last", "buf", "ptr"):
+            if hasattr(buf_a, field):
+                x, y = np.asarray(getattr(buf_a, field)), np.asarray(getattr(buf_b, field))
+                assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f"{name}.{field}"
+    assert b._deferred_pushes == []
+    ga, gb = a.part_controllers["right_gripper"], b.part_controllers["right_gripper"]
+    for name in ("goal_qvel", "vels", "joint_pos", "joint_vel"):
+        assert np.asarray(getattr(ga, name)).tobytes() == np.asarray(getattr(gb, name)).tobytes(), name
+    assert ga.new_update == gb.new_update
+    assert a.gripper["right"].current_action.tobytes() == b.gripper["right"].current_action.tobytes()
+
+
+@pytest.mark.parametrize("ref_frame", ("base", "world"))
+@pytest.mark.parametrize("task", ("door", "lift"))  # pose (OSC_POSE) and position (OSC_POSITION) control
+def test_random_actions_out_of_range_are_bit_identical(task, ref_frame):
+    """Actions beyond [-1, 1] (clipped by the controllers) with the gripper switching, the
+    goal in the base or the world frame, position and pose control: the fused step's
+    policy substep gives robosuite's trajectory and bookkeeping."""
+    from robosuite.controllers import load_composite_controller_config
+
+    config = load_composite_controller_config(controller=task_class(task).controller_config_path)
+    config["body_parts"]["right"]["input_ref_frame"] = ref_frame
+    ref, fused = _pair(task, "fixed", has_offscreen_renderer=False, controller_configs=config)
+    try:
+        assert fused.fused_step_reason() is None
+        obs_ref, obs_fused = ref.reset(seed=4), fused.reset(seed=4)
+        assert _arm(fused).input_ref_frame == ref_frame
+        rng = np.random.default_rng(7)
+        for t in range(25):
+            action = rng.uniform(-2.0, 2.0, ref.action_dim)
+            obs_ref, r_ref, done, info_ref = ref.step(action)
+            obs_fused, r_fused, done_fused, info_fused = fused.step(action)
+            _assert_same(ref, fused, obs_ref, obs_fused, f"{task}/{ref_frame} step {t}")
+            assert (r_ref, done, info_ref) == (r_fused, done_fused, info_fused)
+        _assert_same_robot_bookkeeping(ref, fused)
+    finally:
+        ref.close()
+        fused.close()
+
+
+@pytest.mark.parametrize("use_ori", (True, False))
+@pytest.mark.parametrize("mode", ("achieved", "desired"))
+@pytest.mark.parametrize("ref_frame", ("base", "world"))
+def test_set_goal_lean_is_set_goal(ref_frame, mode, use_ori):
+    """FastOSC.set_goal_lean sets robosuite's goal bit for bit, in each frame, goal update
+    mode and with or without orientation control, actions clipped or not."""
+    env = make_env("door", view="fixed", seed=3, has_offscreen_renderer=False)
+    try:
+        env.reset(seed=1)
+        env.step(np.full(env.action_dim, 0.4))
+        arm = _arm(env)
+        arm.input_ref_frame, arm.use_ori = ref_frame, use_ori
+        arm.set_goal_update_mode(mode)
+        assert arm.lean_goal_reason() is None
+        rng = np.random.default_rng(0)
+        for scale in (0.7, 3.0):
+            action = rng.uniform(-scale, scale, 6)
+            before = arm.goal_pos, arm.goal_ori
+            arm.set_goal(action)
+            stock = arm.goal_pos, arm.goal_ori
+            arm.goal_pos, arm.goal_ori = before
+            arm.new_update = True
+            arm.set_goal_lean(action)
+            for x, y in zip(stock, (arm.goal_pos, arm.goal_ori)):
+                assert x.dtype == y.dtype and x.flags.c_contiguous == y.flags.c_contiguous
+                assert x.tobytes() == y.tobytes()
+        arm.impedance_mode = "variable"
+        assert arm.lean_goal_reason() is not None
+    finally:
+        env.close()
+
+
+def test_a_disabled_gripper_turns_the_fused_step_off():
+    """Outside what fused_policy_step covers (here a disabled gripper) the whole step runs
+    on robosuite's code."""
+    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
+    try:
+        for env in (ref, fused):
+            env.reset(seed=2)
+            env.robots[0]._enabled_parts["right_gripper"] = False
+        assert "disabled" in fused.fused_step_reason()
+        action = np.full(ref.action_dim, 0.5)
+        for t in range(2):
+            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
     finally:
         ref.close()
         fused.close()
