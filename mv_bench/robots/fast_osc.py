@@ -43,7 +43,8 @@ Installing: ``use_fast_osc(robot)`` converts one robot's loaded stock OSC arm co
 ``MVPandaRobot`` calls it from its ``_load_controller``, so every controller (re)load, e.g.
 in ``Robot.reset``, gets FastOSC again. In mv_bench's envs the substeps after a policy step
 call this module's kernels from ``mv_bench.tasks.fast_step``'s compiled loop instead of
-``update``/``run_controller``; the state they leave is the same.
+``update``/``run_controller``, and the policy step sets the goal with ``set_goal_lean``
+(robosuite's arithmetic, less what it discards); the state they leave is the same.
 """
 from __future__ import annotations
 

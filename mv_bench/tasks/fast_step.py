@@ -1,4 +1,4 @@
-"""One fused loop for the physics substeps of a control step.
+"""One fused loop for the physics substeps of a control step, after a lean policy step.
 
 robosuite's ``step`` runs ``control_timestep / model_timestep`` physics substeps per action
 (50 at 10 Hz and a 2 ms timestep), each through Python: ``sim.step1``, ``_pre_action`` ->
@@ -9,23 +9,28 @@ robot's proprioceptive buffers) does anything but recompute the arm's OSC torque
 other substeps (``MVPandaRobot.control`` with ``policy_step=False``) read the arm state,
 compute the torques and write them, and ``MVEnv._update_observables`` does nothing.
 
-:class:`FusedStepMixin` keeps the policy step on robosuite's code and runs the remaining
-substeps in one compiled (numba) loop that calls MuJoCo's C functions ``mj_step1``,
-``mj_jacSite`` and ``mj_step2`` itself, with FastOSC's kernels (``_gather_state``,
-``_osc_torques``) on the same MjData arrays, in the same order and with the same inputs as
-the Python path. The trajectory is therefore the same bit for bit (tests/test_fused_substeps.py
-checks it on every task): nothing is approximated, only the Python between the calls is gone.
+:class:`FusedStepMixin` runs a control step as: ``sim.step1`` of the policy substep (through
+the bindings); ``MVPandaRobot.fused_policy_step``, the policy substep's control in Python
+less the arm's torques (the arm's origin and goal with robosuite's arithmetic, the
+gripper's command into ``ctrl`` with robosuite's gripper code, the proprioceptive buffers'
+pushes recorded and applied when a buffer is read); then one compiled (numba) loop over all
+50 substeps, the first entered after its ``mj_step1``, that calls MuJoCo's C functions
+``mj_step1``, ``mj_jacSite`` and ``mj_step2`` itself, with FastOSC's kernels
+(``_gather_state``, ``_osc_torques``) on the same MjData arrays, in the same order and with
+the same inputs as the Python path. The trajectory is therefore the same bit for bit
+(tests/test_fused_substeps.py checks it on every task): nothing is approximated, only the
+Python between the calls is gone.
 
 What stays on robosuite's code (``fused_substeps=False`` runs everything there):
 
-* the policy substep of every control step;
 * a substep at which FastOSC would hand the torques to the stock controller (a numerically
   singular mass matrix or task-space inertia): the loop stops after that substep's
   ``mj_step1`` and the Python path finishes it, then the loop resumes;
 * whole control steps whose preconditions fail (see ``fused_step_reason``): an arm
-  controller off FastOSC's fast path, ``lite_physics=False``, an env or robot class with
-  its own ``_pre_action`` or ``control``, or MjData whose peak arena-and-stack use has
-  passed half of its memory (``narena``).
+  controller off FastOSC's fast path, a composite or gripper controller other than
+  ``fused_policy_step`` covers (``MVPandaRobot.fused_policy_reason``), ``lite_physics=False``,
+  an env or robot class (or instance) with its own ``_pre_action`` or ``control``, or
+  MjData whose peak arena-and-stack use has passed half of its memory (``narena``).
 
 The last condition is the guard against MuJoCo fatal errors: the Python bindings turn an
 ``mju_error`` (in a substep, a stack overflow of ``mj_stackAlloc``) into ``mujoco.FatalError``,
@@ -168,8 +173,9 @@ def _substep_loop(
 
 
 class FusedStepMixin:
-    """Env mixin (before robosuite's env class in the bases) that runs the substeps after
-    the policy step of each control step in :func:`_substep_loop`; see the module docstring.
+    """Env mixin (before robosuite's env class in the bases) that sets each control step's
+    goals with ``MVPandaRobot.fused_policy_step`` and runs its substeps in
+    :func:`_substep_loop`; see the module docstring.
 
     Args:
         fused_substeps: True (default) for the fused loop; False for robosuite's
