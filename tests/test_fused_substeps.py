@@ -248,6 +248,27 @@ def test_a_pre_action_set_on_the_instance_runs_at_every_substep():
         env.close()
 
 
+def test_an_update_observables_of_its_own_turns_the_fused_step_off():
+    """The loop does not poll observables between substeps, as MVEnv's
+    ``_update_observables`` does not; an env with another one runs on robosuite's code."""
+    env = make_env("lift", view="fixed", seed=3, has_offscreen_renderer=False)
+    try:
+        env.reset(seed=2)
+        assert env.fused_step_reason() is None
+        calls, original = [], env._update_observables
+
+        def poll(force=False):
+            calls.append(force)
+            original(force)
+
+        env._update_observables = poll
+        assert "_update_observables" in env.fused_step_reason()
+        env.step(np.zeros(env.action_dim))
+        assert calls == [False] * 50 + [True]  # each substep's poll, then the observations' forced one
+    finally:
+        env.close()
+
+
 def test_terminated_episode_raises_as_robosuite():
     env = make_env("lift", view="fixed", seed=0, has_offscreen_renderer=False, horizon=1)
     try:

@@ -29,7 +29,8 @@ What stays on robosuite's code (``fused_substeps=False`` runs everything there):
 * whole control steps whose preconditions fail (see ``fused_step_reason``): an arm
   controller off FastOSC's fast path, a composite or gripper controller other than
   ``fused_policy_step`` covers (``MVPandaRobot.fused_policy_reason``), ``lite_physics=False``,
-  an env or robot class (or instance) with its own ``_pre_action`` or ``control``, or
+  an env or robot class (or instance) with its own ``_pre_action`` or ``control``, an env
+  whose ``_update_observables`` is not MVEnv's (which polls nothing between steps), or
   MjData whose peak arena-and-stack use has passed half of its memory (``narena``).
 
 The last condition is the guard against MuJoCo fatal errors: the Python bindings turn an
@@ -172,6 +173,13 @@ def _substep_loop(
     return 2 * n
 
 
+def _mv_env_update_observables():
+    """``MVEnv._update_observables`` (imported late: MVEnv's module imports this one)."""
+    from mv_bench.tasks.base import MVEnv
+
+    return MVEnv._update_observables
+
+
 class FusedStepMixin:
     """Env mixin (before robosuite's env class in the bases) that sets each control step's
     goals with ``MVPandaRobot.fused_policy_step`` and runs its substeps in
@@ -198,6 +206,9 @@ class FusedStepMixin:
         # bound methods, so that a class override and one set on the instance both count
         if getattr(self._pre_action, "__func__", None) is not RobotEnv._pre_action:
             return f"{type(self).__name__} overrides _pre_action"
+        # the loop skips the per-substep observable polls, which MVEnv's version makes no-ops
+        if getattr(self._update_observables, "__func__", None) is not _mv_env_update_observables():
+            return f"{type(self).__name__} overrides _update_observables"
         if len(self.robots) != 1 or getattr(self.robots[0].control, "__func__", None) is not MVPandaRobot.control:
             return "not one MVPandaRobot (or one with its own control)"
         reason = self.robots[0].fused_policy_reason()
