@@ -87,6 +87,32 @@ def _assert_same_robot_bookkeeping(ref, fused):
     assert a.gripper["right"].current_action.tobytes() == b.gripper["right"].current_action.tobytes()
 
 
+def test_a_reset_drops_the_pending_buffer_pushes_and_the_next_episode_stays_identical(monkeypatch):
+    """robosuite's reset makes the buffers anew, so the pushes deferred in an episode are
+    dropped, not replayed into buffers about to be replaced (that replay costs what the
+    deferral saved); the buffers of the next episode are still robosuite's."""
+    ref, fused = _pair("door", "multiview")
+    try:
+        rng = np.random.default_rng(0)
+        applied = []
+        apply = fused.robots[0]._apply_deferred_pushes
+        monkeypatch.setattr(fused.robots[0], "_apply_deferred_pushes", lambda: applied.append(1) or apply())
+        for episode in range(2):
+            ref.reset(seed=episode)
+            fused.reset(seed=episode)
+            assert fused.robots[0]._deferred_pushes == [] and applied == []
+            for _ in range(15):
+                action = rng.uniform(-1, 1, ref.action_dim)
+                obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            assert len(fused.robots[0]._deferred_pushes) == 15
+        _assert_same(ref, fused, obs_ref, obs_fused, "after the second episode")
+        _assert_same_robot_bookkeeping(ref, fused)
+        assert applied == [1]  # once, when the bookkeeping above read the buffers
+    finally:
+        ref.close()
+        fused.close()
+
+
 @pytest.mark.parametrize("ref_frame", ("base", "world"))
 @pytest.mark.parametrize("task", ("door", "lift"))  # pose (OSC_POSE) and position (OSC_POSITION) control
 def test_random_actions_out_of_range_are_bit_identical(task, ref_frame):

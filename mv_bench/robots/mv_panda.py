@@ -436,6 +436,9 @@ class MVPandaRobot(FixedBaseRobot):
         self.base_pose = pose
 
     def reset(self, deterministic=False, rng=None):
+        # robosuite's reset makes every proprioceptive buffer anew, and nothing reads one
+        # before that: the pushes still pending would only fill buffers about to be dropped.
+        self._deferred_pushes = []
         # Place the base before the arm's controllers are (re)loaded, so that their base
         # frame, nullspace target and goal are taken at the final pose.
         self.sim.data.qpos[self._ref_base_qpos] = self.base_pose.as_array()[[0, 1, 3]]

@@ -43,6 +43,7 @@ bindings, and an overflow raises ``mujoco.FatalError`` as without this mixin.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 
 import mujoco
@@ -173,6 +174,7 @@ def _substep_loop(
     return 2 * n
 
 
+@functools.cache
 def _mv_env_update_observables():
     """``MVEnv._update_observables`` (imported late: MVEnv's module imports this one)."""
     from mv_bench.tasks.base import MVEnv
