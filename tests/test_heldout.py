@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mv_bench.benchmark import findings, heldout, jobs, records, report
+from mv_bench.benchmark import findings, findings_render, heldout, jobs, records, report
 from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 
@@ -250,6 +250,13 @@ def test_the_held_out_questions_pair_each_set_with_pi_m_by_seed():
     assert p2.seeds == [1, 2] and p2.values == pytest.approx([0.0, 0.0]) and p2.episodes == [40, 40]
     assert p2.verdict == findings.REPRODUCED
     assert "seed 3: only S has every range; left out" in p2.notes
+    # rendered as a question: its words, its combination of parts (two sets here)
+    curves = _question_curves(set_interp_seeds=(1, 2))
+    curves[("t", "door", "bc_sparse3", "sparse3", 200)] = curves[("t", "door", "bc_sparse2", "sparse2", 200)]
+    md = findings_render.markdown([findings.SuiteFindings("t", heldout.questions(curves), 0)])
+    assert "### H1: between the training views, a view set loses at most δ to π_m: **does not hold**" in md
+    assert "- The finding: no data if no part has data; does not hold if any part does not hold; holds if" in md
+    assert "reproduced" not in md
     # one seed lower only: the interval straddles -delta
     (p1,), _ = (f.parts for f in heldout.questions(_question_curves(set_interp_seeds=(1,))))
     assert p1.values == pytest.approx([-0.55, 0.0]) and p1.verdict == findings.INCONCLUSIVE
@@ -315,5 +322,9 @@ def test_report_scores_and_plots_view_set_policies(tmp_path):
     assert "### H1: between the training views, a view set loses at most δ to π_m: **holds**" in md
     assert "### H2: beyond the training views, a view set loses at most δ to π_m: **holds**" in md
     assert "Question: a policy trained at a few base yaws" in md and "Paper: the benefits" in md
+    h1 = md[md.index("### H1"):md.index("### H2")]
+    assert "- Rule (bounded loss): holds if mean − 2 SE > −δ = −0.10" in h1 and "does not hold if mean + 2 SE" in h1
+    assert "reproduced" not in h1
+    assert "reproduced if mean − 2 SE > −δ" in md[md.index("### F2"):md.index("### F3")]
     with open(result["index_html"], encoding="utf-8") as f:
         assert '<span class="verdict v-reproduced">holds</span>' in f.read()

@@ -116,6 +116,9 @@ EQUIVALENCE = Rule("equivalence", f"reproduced if the interval lies within ±δ 
                                   f"mean − 2 SE > δ or mean + 2 SE < −δ; otherwise inconclusive; {_FEW}")
 COMBINE_TEXT = ("no data if no part has data; not reproduced if any part is not reproduced; reproduced if every part "
                 "is; otherwise inconclusive")
+#: :data:`COMBINE_TEXT` for a question's parts (:data:`QUESTION_WORDS`)
+QUESTION_COMBINE_TEXT = ("no data if no part has data; does not hold if any part does not hold; holds if every part "
+                         "holds; otherwise inconclusive")
 
 
 def combine(verdicts) -> str:
@@ -414,6 +417,6 @@ def findings(records: list) -> list:
 
 
 __all__ = ["DELTA", "Z", "MIN_SEEDS", "FAR_ABS_YAW", "REPRODUCED", "NOT_REPRODUCED", "INCONCLUSIVE", "NO_DATA",
-           "VERDICTS", "PAPER", "QUESTION", "QUESTION_WORDS", "mean_se", "interval", "Rule", "SUPERIORITY", "BOUNDED_LOSS", "EQUIVALENCE", "COMBINE_TEXT",
+           "VERDICTS", "PAPER", "QUESTION", "QUESTION_WORDS", "mean_se", "interval", "Rule", "SUPERIORITY", "BOUNDED_LOSS", "EQUIVALENCE", "COMBINE_TEXT", "QUESTION_COMBINE_TEXT",
            "combine", "Part", "Finding", "SuiteFindings", "paired_difference", "view_part", "yaw_groups", "ood_part",
            "suite_findings", "findings"]

@@ -48,6 +48,16 @@ def verdict_text(verdict: str, source: str = FD.PAPER) -> str:
     return FD.QUESTION_WORDS.get(verdict, verdict) if source == FD.QUESTION else verdict
 
 
+def worded(text: str, source: str = FD.PAPER) -> str:
+    """A rule's text with the verdicts worded for ``source``."""
+    if source != FD.QUESTION:
+        return text
+    placeholder = "\0"
+    text = text.replace(FD.NOT_REPRODUCED, placeholder)
+    return text.replace(FD.REPRODUCED, FD.QUESTION_WORDS[FD.REPRODUCED]).replace(
+        placeholder, FD.QUESTION_WORDS[FD.NOT_REPRODUCED])
+
+
 def part_cells(part: FD.Part, source: str = FD.PAPER) -> list:
     """One part's plain-text cells after :data:`PART_HEADER` (``source``: its finding's)."""
     per_seed = ", ".join(f"s{s} {_num(v)}" for s, v in zip(part.seeds, part.values)) or "—"
@@ -58,12 +68,19 @@ def part_cells(part: FD.Part, source: str = FD.PAPER) -> list:
             verdict_text(part.verdict, source)]
 
 
+def combine_text(source: str = FD.PAPER) -> str:
+    """How a finding of ``source`` combines its parts' verdicts, in one line."""
+    return FD.QUESTION_COMBINE_TEXT if source == FD.QUESTION else FD.COMBINE_TEXT
+
+
 def rule_lines(finding: FD.Finding) -> list:
-    """The distinct rules of a finding's parts, one line each: (rule kind, text)."""
+    """The distinct rules of a finding's parts, one line each: (rule kind, text worded for
+    the finding's source)."""
     seen = []
     for p in finding.parts:
-        if (p.rule.kind, p.rule.text) not in seen:
-            seen.append((p.rule.kind, p.rule.text))
+        line = (p.rule.kind, worded(p.rule.text, finding.source))
+        if line not in seen:
+            seen.append(line)
     return seen
 
 
@@ -108,7 +125,7 @@ def markdown(model: list) -> str:
                     ""]
             out += [f"- Rule ({kind.replace('_', ' ')}): {text}." for kind, text in rule_lines(f)]
             if len(f.parts) > 1:
-                out.append(f"- The finding: {FD.COMBINE_TEXT}.")
+                out.append(f"- The finding: {combine_text(f.source)}.")
             out += ["", md_table(PART_HEADER, [part_cells(p, f.source) for p in f.parts]), ""]
             found = notes(f)
             if found:
@@ -146,7 +163,7 @@ def section_html(model: list) -> str:
         for f in sf.findings:
             rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
             if len(f.parts) > 1:
-                rules += f"<li>The finding: {_h(FD.COMBINE_TEXT)}.</li>"
+                rules += f"<li>The finding: {_h(combine_text(f.source))}.</li>"
             rows = []
             for p in f.parts:
                 cells = [_h(c) for c in part_cells(p, f.source)]
@@ -161,5 +178,5 @@ def section_html(model: list) -> str:
     return "\n".join(out)
 
 
-__all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "verdict_text", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
+__all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "verdict_text", "worded", "combine_text", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
            "verdict_html", "section_html"]
