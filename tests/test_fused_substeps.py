@@ -3,6 +3,8 @@ bit: same MuJoCo state, same observations (images included), same rewards, every
 view, over a seeded expert episode; and it steps aside where it must."""
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -173,22 +175,38 @@ def test_set_goal_lean_is_set_goal(ref_frame, mode, use_ori):
         env.close()
 
 
-def test_a_disabled_gripper_turns_the_fused_step_off():
-    """Outside what fused_policy_step covers (here a disabled gripper) the whole step runs
-    on robosuite's code."""
-    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
+@contextlib.contextmanager
+def _reset_pair(task, seed=2):
+    """A reference and a fused env without the offscreen renderer, both reset with ``seed``;
+    closed on leaving."""
+    ref, fused = _pair(task, "fixed", has_offscreen_renderer=False)
     try:
         for env in (ref, fused):
-            env.reset(seed=2)
-            env.robots[0]._enabled_parts["right_gripper"] = False
-        assert "disabled" in fused.fused_step_reason()
-        action = np.full(ref.action_dim, 0.5)
-        for t in range(2):
-            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
-            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+            env.reset(seed=seed)
+        yield ref, fused
     finally:
         ref.close()
         fused.close()
+
+
+def _assert_steps_on_robosuites_path(ref, fused, reason, value, steps=2):
+    """``fused`` names ``reason`` for leaving its fused loop, before and after ``steps`` steps
+    of the constant action ``value``, and its steps match the reference's bit for bit."""
+    assert reason in fused.fused_step_reason()
+    action = np.full(ref.action_dim, value)
+    for t in range(steps):
+        obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+        _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+    assert reason in fused.fused_step_reason()
+
+
+def test_a_disabled_gripper_turns_the_fused_step_off():
+    """Outside what fused_policy_step covers (here a disabled gripper) the whole step runs
+    on robosuite's code."""
+    with _reset_pair("lift") as (ref, fused):
+        for env in (ref, fused):
+            env.robots[0]._enabled_parts["right_gripper"] = False
+        _assert_steps_on_robosuites_path(ref, fused, "disabled", 0.5)
 
 
 def test_singular_arm_substeps_fall_back_to_the_stock_controller():
@@ -217,20 +235,9 @@ def test_steps_run_through_the_bindings_when_memory_use_is_high():
     """Past half of MjData's arena in peak use, a MuJoCo error could happen inside the
     compiled loop, where the bindings cannot turn it into ``mujoco.FatalError``: such steps
     run on robosuite's path."""
-    ref, fused = _pair("door", "fixed", has_offscreen_renderer=False)
-    try:
-        for env in (ref, fused):
-            env.reset(seed=2)
+    with _reset_pair("door") as (ref, fused):
         fused.sim.data._data.maxuse_arena = fused.sim.data._data.narena
-        assert "arena" in fused.fused_step_reason()
-        action = np.full(ref.action_dim, 0.3)
-        for t in range(2):
-            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
-            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
-        assert "arena" in fused.fused_step_reason()
-    finally:
-        ref.close()
-        fused.close()
+        _assert_steps_on_robosuites_path(ref, fused, "arena", 0.3)
 
 
 def test_steps_run_through_the_bindings_without_mujocos_c_library(monkeypatch):
@@ -239,18 +246,8 @@ def test_steps_run_through_the_bindings_without_mujocos_c_library(monkeypatch):
     from mv_bench.tasks import fast_step
 
     monkeypatch.setattr(fast_step, "_C_FUNCTIONS", None)
-    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
-    try:
-        for env in (ref, fused):
-            env.reset(seed=2)
-        assert "C library" in fused.fused_step_reason()
-        action = np.full(ref.action_dim, 0.3)
-        for t in range(2):
-            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
-            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
-    finally:
-        ref.close()
-        fused.close()
+    with _reset_pair("lift") as (ref, fused):
+        _assert_steps_on_robosuites_path(ref, fused, "C library", 0.3)
 
 
 def test_a_pre_action_set_on_the_instance_runs_at_every_substep():
