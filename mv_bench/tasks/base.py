@@ -42,6 +42,7 @@ import mujoco
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
+from robosuite.models.grippers import GripperModel
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
@@ -52,6 +53,7 @@ from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePos
                                        sample_base_pose_from_yaws)
 from mv_bench.tasks import registry
 from mv_bench.tasks.arm_ik import solve_arm_qpos
+from mv_bench.tasks.contacts import ContactIndex
 from mv_bench.tasks.fast_step import FusedStepMixin
 from mv_bench.tasks.labels import GroundTruthLabels
 from mv_bench.tasks.scene import START_EEF_R_B, fast_render_settings
@@ -352,6 +354,38 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
     def _check_success(self) -> bool:
         raise NotImplementedError
+
+    def grip_site_distance(self, point_W) -> float:
+        """Distance (metres) from the gripper's grip site to ``point_W`` (world frame,
+        metres): what robosuite's ``_gripper_to_target(..., return_distance=True)`` gives
+        for a body's position, without its name look-ups at each call."""
+        return np.linalg.norm(point_W - self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]])
+
+    # --- contacts: robosuite's answers, from geom masks built once per model ----------------
+    def _contact_index(self) -> ContactIndex:
+        index = self.__dict__.get("_contacts")
+        if index is None or index.model is not self.sim.model._model:
+            index = self._contacts = ContactIndex(self.sim.model._model)
+        return index
+
+    def check_contact(self, geoms_1, geoms_2=None) -> bool:
+        """robosuite's ``check_contact`` (same answer), tested on :class:`ContactIndex` masks."""
+        if not (ContactIndex.covers(geoms_1) and (geoms_2 is None or ContactIndex.covers(geoms_2))):
+            return super().check_contact(geoms_1, geoms_2)
+        index = self._contact_index()
+        mask_2 = None if geoms_2 is None else index.mask(geoms_2)
+        return index.touching(self.sim.data._data, index.mask(geoms_1), mask_2)
+
+    def _check_grasp(self, gripper, object_geoms) -> bool:
+        """robosuite's ``_check_grasp`` (same answer): a gripper model grasps when both of
+        its finger pads touch the object; a dict of grippers, when any of them does."""
+        if isinstance(gripper, dict) and all(isinstance(g, GripperModel) for g in gripper.values()):
+            return any([self._check_grasp(g, object_geoms) for g in gripper.values()])
+        if not (isinstance(gripper, GripperModel) and ContactIndex.covers(object_geoms)):
+            return super()._check_grasp(gripper, object_geoms)
+        index = self._contact_index()
+        data, obj = self.sim.data._data, index.mask(object_geoms)
+        return all(index.touching(data, pad, obj) for pad in index.fingerpad_masks(gripper))
 
     def scaled_reward(self, raw: float) -> float:
         """A task's unnormalised reward ``raw`` (at most ``success_reward``, paid on

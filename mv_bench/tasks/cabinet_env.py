@@ -92,8 +92,7 @@ class CabinetEnv(MVEnv):
             reward = 2.5
         elif self.reward_shaping:
             gripper = self.robots[0].gripper["right"]
-            eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
-            reward = 1.0 - np.tanh(10.0 * np.linalg.norm(eef - self.handle_pos()))
+            reward = 1.0 - np.tanh(10.0 * self.grip_site_distance(self.handle_pos()))
             if self.check_contact(gripper, self.handle_geoms):
                 reward += 0.25
                 if self._check_grasp(gripper=gripper, object_geoms=self.handle_geoms):

@@ -98,10 +98,9 @@ class MVLift(MVEnv):
         if self._check_success():
             reward = 2.25
         elif self.reward_shaping:
-            gripper = self.robots[0].gripper
-            dist = self._gripper_to_target(gripper, self.block.root_body, target_type="body", return_distance=True)
+            dist = self.grip_site_distance(self.sim.data.body_xpos[self.block_body_id])
             reward = 1.0 - np.tanh(10.0 * dist)
-            if self._check_grasp(gripper=gripper, object_geoms=self.block):
+            if self._check_grasp(gripper=self.robots[0].gripper["right"], object_geoms=self.block):
                 reward += 0.25 + 0.75 * float(np.clip(self.block_height_gain() / self.lift_height, 0.0, 1.0))
         else:
             reward = 0.0

@@ -185,10 +185,9 @@ class MVPickAndInsert(MVEnv):
         if success or not self.reward_shaping:
             return self.scaled_reward(self.success_reward * success)
         bottom = self.peg_bottom()
-        eef = self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]]
         grasp_point = self.sim.data.body_xpos[self.peg_body_id] + np.array([0.0, 0.0, PEG_HALF_LENGTH - 0.02])
-        r = 1.0 - np.tanh(10.0 * np.linalg.norm(eef - grasp_point))
-        grasped = self._check_grasp(gripper=self.robots[0].gripper, object_geoms=self.peg)
+        r = 1.0 - np.tanh(10.0 * self.grip_site_distance(grasp_point))
+        grasped = self._check_grasp(gripper=self.robots[0].gripper["right"], object_geoms=self.peg)
         e = np.linalg.norm(bottom[:2] - self.hole_xy)
         in_hole = e < HOLE_RADIUS and bottom[2] < self.hole_top_z + 0.002
         if grasped:

@@ -114,12 +114,10 @@ class MVStack(MVEnv):
 
     def staged_rewards(self):
         """(reach and grasp, lift and align, stack), unscaled, as in robosuite's Stack."""
-        gripper = self.robots[0].gripper
         blue = self.sim.data.body_xpos[self.blue_body_id]
         green = self.sim.data.body_xpos[self.green_body_id]
-        dist = self._gripper_to_target(gripper, self.blue.root_body, target_type="body", return_distance=True)
-        r_reach = 0.25 * (1.0 - np.tanh(10.0 * dist))
-        if self._check_grasp(gripper=gripper, object_geoms=self.blue):
+        r_reach = 0.25 * (1.0 - np.tanh(10.0 * self.grip_site_distance(blue)))
+        if self._check_grasp(gripper=self.robots[0].gripper["right"], object_geoms=self.blue):
             r_reach += 0.25
         r_lift = 0.0
         if blue[2] > BLOCK_REST_Z + self.lift_margin:
