@@ -378,9 +378,8 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
     def _check_grasp(self, gripper, object_geoms) -> bool:
         """robosuite's ``_check_grasp`` (same answer): a gripper model grasps when both of
-        its finger pads touch the object; a dict of grippers, when any of them does."""
-        if isinstance(gripper, dict) and all(isinstance(g, GripperModel) for g in gripper.values()):
-            return any([self._check_grasp(g, object_geoms) for g in gripper.values()])
+        its finger pads touch the object (robosuite's code takes other forms, and asks this
+        method again for each gripper of a dict)."""
         if not (isinstance(gripper, GripperModel) and ContactIndex.covers(object_geoms)):
             return super()._check_grasp(gripper, object_geoms)
         index = self._contact_index()
