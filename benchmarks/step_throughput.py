@@ -9,10 +9,11 @@ camera's 64x48 RGB-D image every step). Both take uniform random actions in [-1,
     python benchmarks/step_throughput.py [--steps 200] [--tasks lift door ...]
 
 The floor. Alongside each of our control steps, on the same state, the script times what
-no step can avoid: the physics alone (``mj_step`` x the substeps of a control step, on a
-copy of the env's MjData, the controls held) and the base camera's render and readback
-alone (``_render_basecam_raw``: poses, scene update, render, one RGB-D readback). The
-floor is their sum; our step is reported as a multiple of it.
+robosuite's step cannot avoid: the physics alone (``mj_step`` x the substeps of a control
+step, on a copy of the env's MjData, the controls held, sensors at every substep; our loop
+evaluates them at the last substep only, so it does a little less than this) and the base
+camera's render and readback alone (``_render_basecam_raw``: poses, scene update, render,
+one RGB-D readback). The floor is their sum; our step is reported as a multiple of it.
 
 Prints two lines per task, one per clock (wall time; this process's CPU time, all threads,
 which load from other processes barely changes): its rate, the baseline's in the same

@@ -11,7 +11,9 @@ import pytest
 from mv_bench.experts import make_expert
 from mv_bench.tasks import TASKS, VIEWS, make_env, task_class
 
-STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time")
+# the sensors and the acceleration stage that force-torque sensors compute (the loop skips
+# them at every substep but the last)
+STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time", "sensordata", "cacc", "cfrc_int", "cfrc_ext")
 
 
 def _pair(task, view, **kw):
@@ -290,6 +292,72 @@ def test_an_update_observables_of_its_own_turns_the_fused_step_off():
         assert calls == [False] * 50 + [True]  # each substep's poll, then the observations' forced one
     finally:
         env.close()
+
+
+def _record_kernel_calls(monkeypatch, env, fail=False):
+    """Wrap the compiled substep loop: each call appends (first substep, end, the sensors'
+    disable bit at the call); with ``fail``, the call raises RuntimeError instead."""
+    import mujoco
+
+    from mv_bench.tasks import fast_step
+
+    calls, kernel = [], fast_step._substep_loop
+    off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+    def recording(*args):
+        calls.append((args[5], args[6], bool(env.sim.model._model.opt.disableflags & off)))
+        if fail:
+            raise RuntimeError("kernel stopped")
+        return kernel(*args)
+
+    monkeypatch.setattr(fast_step, "_substep_loop", recording)
+    return calls
+
+
+def test_sensors_are_evaluated_at_the_last_substep_only(monkeypatch):
+    """Substeps 0-48 run with MuJoCo's sensors disabled and substep 49 with the model's own
+    flags, which every step leaves as they were (the equality tests above compare
+    ``sensordata`` at every step)."""
+    with _reset_pair("stack") as (_, fused):
+        flags = fused.sim.model._model.opt.disableflags
+        calls = _record_kernel_calls(monkeypatch, fused)
+        fused.step(np.full(fused.action_dim, 0.2))
+        assert calls == [(0, 49, True), (49, 50, False)]
+        assert fused.sim.model._model.opt.disableflags == flags
+
+
+def test_a_step_that_fails_in_its_substeps_restores_the_sensor_flags(monkeypatch):
+    with _reset_pair("lift") as (_, fused):
+        flags = fused.sim.model._model.opt.disableflags
+        calls = _record_kernel_calls(monkeypatch, fused, fail=True)
+        with pytest.raises(RuntimeError, match="kernel stopped"):
+            fused.step(np.zeros(fused.action_dim))
+        assert calls == [(0, 49, True)]
+        assert fused.sim.model._model.opt.disableflags == flags
+
+
+def test_sensors_stay_on_at_every_substep_where_code_may_count_on_them(monkeypatch):
+    """MuJoCo's sensor callback set, or the sensors disabled by the model itself: one kernel
+    call for all 50 substeps, with the model's flags."""
+    import mujoco
+
+    from mv_bench.tasks.fast_step import sensor_skip_reason
+
+    with _reset_pair("lift") as (ref, fused):
+        model = fused.sim.model._model
+        assert sensor_skip_reason(model) is None
+        mujoco.set_mjcb_sensor(lambda m, d, stage: None)
+        try:
+            assert "callback" in sensor_skip_reason(model)
+            calls = _record_kernel_calls(monkeypatch, fused)
+            action = np.full(ref.action_dim, 0.3)
+            obs_ref, obs_fused = ref.step(action)[0], fused.step(action)[0]
+            _assert_same(ref, fused, obs_ref, obs_fused, "callback set")
+            assert calls == [(0, 50, False)]
+        finally:
+            mujoco.set_mjcb_sensor(None)
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+        assert "disabled by the model" in sensor_skip_reason(model)
 
 
 def test_terminated_episode_raises_as_robosuite():

@@ -33,6 +33,19 @@ What stays on robosuite's code (``fused_substeps=False`` runs everything there):
   whose ``_update_observables`` is not MVEnv's (which polls nothing between steps), or
   MjData whose peak arena-and-stack use has passed half of its memory (``narena``).
 
+Sensors. MuJoCo evaluates every sensor at every substep (the position and velocity stages
+in ``mj_step1``, the acceleration stage, with ``mj_rnePostConstraint`` for force and torque
+sensors, in ``mj_step2``), and nothing feeds them back into the dynamics. Between two
+control steps nothing reads them either: robosuite reads ``sensordata`` at the policy step
+(the gripper's force-torque sensor, after the policy substep's ``mj_step1``) and after the
+step. So the loop runs every substep but the last with ``mjDSBL_SENSOR`` set, and the last
+one with the model's own flags: ``sensordata`` (and the acceleration stage's ``cacc``,
+``cfrc_int``, ``cfrc_ext``) end each control step as robosuite's step leaves them, and the
+policy substep's ``mj_step1`` (in Python, before the loop) evaluates its stages as usual.
+The flags are restored however a step ends. Models with a user or plugin sensor, or a
+process with MuJoCo's sensor callback set (code that may count on being called at every
+substep), keep their sensors at every substep (``sensor_skip_reason``).
+
 The last condition is the guard against MuJoCo fatal errors: the Python bindings turn an
 ``mju_error`` (in a substep, a stack overflow of ``mj_stackAlloc``) into ``mujoco.FatalError``,
 which robomimic's rollouts catch; called from compiled code, the same error would end the
@@ -57,7 +70,7 @@ from robosuite.environments.robot_env import RobotEnv
 from mv_bench.robots.fast_osc import _NULLSPACE_KP, _NULLSPACE_KV, _gather_state, _osc_torques
 from mv_bench.robots.mv_panda import MVPandaRobot
 
-__all__ = ["FusedStepMixin"]
+__all__ = ["FusedStepMixin", "sensor_skip_reason"]
 
 
 def _mujoco_c_addresses():
@@ -174,6 +187,24 @@ def _substep_loop(
     return 2 * n
 
 
+_SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+_CALLBACK_SENSORS = (int(mujoco.mjtSensor.mjSENS_USER), int(mujoco.mjtSensor.mjSENS_PLUGIN))
+
+
+def sensor_skip_reason(model) -> str | None:
+    """None if the substeps of a control step before the last may run with MuJoCo's sensors
+    disabled (see the module docstring) for ``model`` (an ``mujoco.MjModel``), else why not."""
+    if model.nsensor == 0:
+        return "no sensors"
+    if model.opt.disableflags & _SENSORS_OFF:
+        return "sensors disabled by the model"
+    if any(t in _CALLBACK_SENSORS for t in model.sensor_type.tolist()):
+        return "a user or plugin sensor"
+    if mujoco.get_mjcb_sensor() is not None:
+        return "MuJoCo's sensor callback is set"
+    return None
+
+
 @functools.cache
 def _mv_env_update_observables():
     """``MVEnv._update_observables`` (imported late: MVEnv's module imports this one)."""
@@ -261,30 +292,38 @@ class FusedStepMixin:
         lo, hi = robot._arm_ctrl_range
         act_idx = np.asarray(robot._arm_actuators, dtype=np.int64)
         kernel_did_last = False
-        while k < n:
-            code = _substep_loop(
-                *_C_FUNCTIONS, m._address, d._address, k, n, after_step1,
-                d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl,
-                arm._m_src, arm._qpos_idx, arm._qvel_idx, arm._sid, arm._base_sid, arm._base_moving,
-                arm._jac6, arm._jacb, arm.ref_pos, arm.ref_ori_mat, arm._ref_vel6, arm.J_full,
-                joint_pos, joint_vel, mass_matrix, origin_pos, origin_ori,
-                arm.goal_pos, arm.goal_ori, arm.input_ref_frame == "base", arm.kp, arm.kd, arm.initial_joint,
-                bool(arm.uncoupling), act_idx, lo, hi, torques,
-            )  # fmt: skip
-            after_step1 = False
-            done_to, stopped_in_substep = divmod(code, 2)
-            kernel_did_last = done_to > k and not stopped_in_substep
-            k = done_to
-            if stopped_in_substep:
-                # this substep's torques from the stock controller: robosuite's code from
-                # after its mj_step1, with the arm state read again from this substep's data
-                # (what robosuite's run_controller reads: at substep 0 the state the goal
-                # was set from, later the state after the previous substep's update)
-                arm.new_update = True
-                self._pre_action(action, policy_step=False)
-                self.sim.step2()
-                self._update_observables()
-                k += 1
+        flags = m.opt.disableflags
+        # substeps before sensors_from run without sensors (module docstring)
+        sensors_from = n - 1 if sensor_skip_reason(m) is None else k
+        try:
+            while k < n:
+                end = sensors_from if k < sensors_from else n
+                m.opt.disableflags = flags | _SENSORS_OFF if k < sensors_from else flags
+                code = _substep_loop(
+                    *_C_FUNCTIONS, m._address, d._address, k, end, after_step1,
+                    d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl,
+                    arm._m_src, arm._qpos_idx, arm._qvel_idx, arm._sid, arm._base_sid, arm._base_moving,
+                    arm._jac6, arm._jacb, arm.ref_pos, arm.ref_ori_mat, arm._ref_vel6, arm.J_full,
+                    joint_pos, joint_vel, mass_matrix, origin_pos, origin_ori,
+                    arm.goal_pos, arm.goal_ori, arm.input_ref_frame == "base", arm.kp, arm.kd, arm.initial_joint,
+                    bool(arm.uncoupling), act_idx, lo, hi, torques,
+                )  # fmt: skip
+                after_step1 = False
+                done_to, stopped_in_substep = divmod(code, 2)
+                kernel_did_last = done_to > k and not stopped_in_substep
+                k = done_to
+                if stopped_in_substep:
+                    # this substep's torques from the stock controller: robosuite's code from
+                    # after its mj_step1, with the arm state read again from this substep's data
+                    # (what robosuite's run_controller reads: at substep 0 the state the goal
+                    # was set from, later the state after the previous substep's update)
+                    arm.new_update = True
+                    self._pre_action(action, policy_step=False)
+                    self.sim.step2()
+                    self._update_observables()
+                    k += 1
+        finally:
+            m.opt.disableflags = flags
         if kernel_did_last:
             # the controller state that the Python path leaves after the last substep
             arm.joint_pos, arm.joint_vel, arm.mass_matrix, arm.torques = joint_pos, joint_vel, mass_matrix, torques
