@@ -82,3 +82,25 @@ def test_collected_demo_replays_through_robomimic(task, tmp_path):
 
     diverged = [float(x) for x in re.findall(r"diverged by ([0-9.e+-]+)", proc.stdout + proc.stderr)]
     assert all(d < 1e-5 for d in diverged), max(diverged)
+
+
+@pytest.mark.parametrize("task", ["door", "stack"])
+def test_hard_reset_episodes_equal_soft_reset_ones(task):
+    """A hard reset (a new MjSim from the XML, so the robot's references are made again
+    before the start-pose hook) gives the episodes that resetting the same sim gives."""
+    envs = [make_env(task, view="multiview", seed=5, hard_reset=h) for h in (False, True)]
+    rng = np.random.default_rng(0)
+    low, high = envs[0].action_spec
+    for episode in range(3):
+        for env in envs:
+            env.reset(seed=10 + episode)
+        sims = [env.sim for env in envs]
+        assert np.array_equal(sims[0].get_state().flatten(), sims[1].get_state().flatten()), f"episode {episode}"
+        for _ in range(4):
+            action = rng.uniform(low, high)
+            obs = [env.step(action)[0] for env in envs]
+        assert np.array_equal(sims[0].get_state().flatten(), sims[1].get_state().flatten())
+        assert obs[0]["basecam_image"].tobytes() == obs[1]["basecam_image"].tobytes()
+    assert envs[1].robots[0].references_sim is envs[1].sim
+    for env in envs:
+        env.close()

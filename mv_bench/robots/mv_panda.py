@@ -35,6 +35,7 @@ from robosuite.robots import ROBOT_CLASS_MAPPING
 from robosuite.robots.fixed_base_robot import FixedBaseRobot
 from robosuite.utils import transform_utils as T
 from robosuite.utils.mjcf_utils import array_to_string, find_elements, new_element, xml_path_completion
+from robosuite.utils.observables import sensor
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots.fast_osc import is_fast_osc, use_fast_osc
@@ -311,6 +312,7 @@ class MVPandaRobot(FixedBaseRobot):
         if composite_controller_config is None:
             composite_controller_config = load_composite_controller_config(controller=DEFAULT_CONTROLLER)
         self._deferred_pushes = []  # see fused_policy_step
+        self.references_sim = None  # the MjSim that setup_references last read
         super().__init__(robot_type=robot_type, composite_controller_config=composite_controller_config, **kwargs)
         self.base_pose = BasePose(0.0, 0.0, 0.0, 0.0)
 
@@ -427,6 +429,62 @@ class MVPandaRobot(FixedBaseRobot):
         self._ref_base_qvel = np.array([self.sim.model.get_joint_qvel_addr(prefix + j) for j in BASE_JOINTS])
         self.base_body_id = self.sim.model.body_name2id(prefix + "base")
         self.camera_name = prefix + CAMERA_NAME
+        # robosuite's index lists as arrays, and the end-effector body's id: see setup_observables
+        self._obs_index = {
+            "joint_pos": np.array(self._ref_joint_pos_indexes, dtype=np.intp),
+            "joint_vel": np.array(self._ref_joint_vel_indexes, dtype=np.intp),
+            "gripper_qpos": np.array(self._ref_gripper_joint_pos_indexes["right"], dtype=np.intp),
+            "gripper_qvel": np.array(self._ref_gripper_joint_vel_indexes["right"], dtype=np.intp),
+            "eef_body": self.sim.model.body_name2id(self.robot_model.eef_name["right"]),
+        }
+        self.references_sim = self.sim
+
+    def setup_observables(self):
+        """robosuite's robot observables (same names, order and modality), with the sensors
+        that go through robosuite's per-element lookups replaced by ones that read the same
+        MjData arrays directly: index arrays instead of a Python list of per-joint reads,
+        body and site ids looked up once per reset instead of by name at every call. Each
+        returns what robosuite's sensor returns, value for value, dtype and shape included
+        (tests/test_observations.py compares them)."""
+        observables = super().setup_observables()
+        pf = self.robot_model.naming_prefix
+        modality = f"{pf}proprio"
+
+        @sensor(modality=modality)
+        def joint_pos(obs_cache):
+            return self.sim.data._data.qpos[self._obs_index["joint_pos"]]
+
+        @sensor(modality=modality)
+        def joint_vel(obs_cache):
+            return self.sim.data._data.qvel[self._obs_index["joint_vel"]]
+
+        @sensor(modality=modality)
+        def joint_acc(obs_cache):
+            return self.sim.data._data.qacc[self._obs_index["joint_vel"]]
+
+        @sensor(modality=modality)
+        def eef_pos(obs_cache):
+            return np.array(self.sim.data._data.site_xpos[self.eef_site_id["right"]])
+
+        @sensor(modality=modality)
+        def eef_quat(obs_cache):
+            return T.convert_quat(self.sim.data._data.xquat[self._obs_index["eef_body"]], to="xyzw")
+
+        @sensor(modality=modality)
+        def eef_quat_site(obs_cache):
+            return T.mat2quat(self.sim.data._data.site_xmat[self.eef_site_id["right"]].reshape((3, 3)))
+
+        @sensor(modality=modality)
+        def gripper_qpos(obs_cache):
+            return self.sim.data._data.qpos[self._obs_index["gripper_qpos"]]
+
+        @sensor(modality=modality)
+        def gripper_qvel(obs_cache):
+            return self.sim.data._data.qvel[self._obs_index["gripper_qvel"]]
+
+        for fn in (joint_pos, joint_vel, joint_acc, eef_pos, eef_quat, eef_quat_site, gripper_qpos, gripper_qvel):
+            observables[pf + fn.__name__].set_sensor(fn)
+        return observables
 
     def set_base_pose(self, pose: BasePose) -> None:
         """Choose the base pose (world frame) applied at the next reset. The base is
@@ -455,8 +513,14 @@ class MVPandaRobot(FixedBaseRobot):
 
     def get_base_pose(self) -> BasePose:
         """The base pose now, read from the simulator state."""
-        x, y, yaw = self.sim.data.qpos[self._ref_base_qpos]
-        return BasePose(float(x), float(y), 0.0, float(yaw))
+        return BasePose(*self.base_pose_array())
+
+    def base_pose_array(self) -> np.ndarray:
+        """The base pose now, ``[x, y, z, yaw]`` in W (metres, radians; z is 0, the base
+        being planar), read from the simulator state: ``get_base_pose().as_array()``
+        without building and checking a ``BasePose`` (the ``base_pose`` observation)."""
+        x, y, yaw = self.sim.data._data.qpos[self._ref_base_qpos]
+        return np.array([x, y, 0.0, yaw])
 
     def camera_pose_world(self) -> np.ndarray:
         """T_WC, the base camera's optical frame in the world, from the simulator."""

@@ -39,6 +39,7 @@ from collections import OrderedDict
 
 import numpy as np
 import mujoco
+from robosuite import macros as robosuite_macros
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
@@ -281,11 +282,14 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
     def _reset_internal(self):
         if not self.deterministic_reset:
-            self.robots[0].set_base_pose(self._sample_base_pose())
+            robot = self.robots[0]
+            robot.set_base_pose(self._sample_base_pose())
             # the robot's sim references are (re)made inside super()._reset_internal();
-            # the start-pose hook needs them first
-            self.robots[0].reset_sim(self.sim)
-            self.robots[0].setup_references()
+            # the start-pose hook needs them first: made here for a new sim only (a model's
+            # names and ids do not change between resets)
+            if robot.references_sim is not self.sim:
+                robot.reset_sim(self.sim)
+                robot.setup_references()
             self._prepare_robot_start()
         super()._reset_internal()
         if not self.deterministic_reset:
@@ -399,7 +403,38 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
             super()._update_observables(force=True)
 
     def _get_observations(self, force_update=False):
-        return super()._get_observations(force_update=True)
+        """robosuite's ``_get_observations(force_update=True)`` in one pass: each enabled
+        observable updated as ``Observable.update(force=True)`` does (its sensor, corrupter
+        and filter, the cache entry, its sampling clock and delay), and the active ones
+        gathered, per modality too, as robosuite gathers them; the same dict, values and
+        observable state, without robosuite's per-observable method and property calls. An
+        env with an ``_update_observables`` of its own gets robosuite's code, which calls it."""
+        if getattr(self._update_observables, "__func__", None) is not MVEnv._update_observables:
+            return super()._get_observations(force_update=True)
+        cache, dt = self._obs_cache, self.model_timestep
+        observations, by_modality = OrderedDict(), OrderedDict()
+        for name, o in self._observables.items():
+            if not o._enabled:
+                continue
+            o._time_since_last_sample += dt
+            obs = np.array(o._filter(o._corrupter(o._sensor(cache))))
+            value = obs[0] if obs.ndim == 1 and obs.shape[0] == 1 else obs
+            o._current_observed_value = value
+            cache[o.name] = np.array(value)
+            o._sampled = True
+            o._current_delay = o._delayer()
+            if o._time_since_last_sample >= o._sampling_timestep:
+                o._time_since_last_sample %= o._sampling_timestep
+                o._sampled = False
+            if o._active:
+                observations[name] = value
+                modality = o._sensor.__modality__ + "-state"
+                as_array = [value] if type(value) in (int, float) or not value.shape else value
+                by_modality.setdefault(modality, []).append(np.array(as_array))
+        for modality, values in by_modality.items():
+            if modality != "image-state" or robosuite_macros.CONCATENATE_IMAGES:
+                observations[modality] = np.concatenate(values, axis=-1)
+        return observations
 
     # --- observations -------------------------------------------------------------------
     def _finger_qpos(self) -> np.ndarray:
@@ -455,10 +490,10 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
         @sensor(modality="robot0_proprio")
         def robot0_base_to_eef_pos(obs_cache):
-            bid = robot.base_body_id
-            R = self.sim.data.body_xmat[bid].reshape(3, 3)
-            pos = R.T @ (self.sim.data.site_xpos[eef_site] - self.sim.data.body_xpos[bid])
-            obs_cache["_eef_R_B"] = R.T @ self.sim.data.site_xmat[eef_site].reshape(3, 3)
+            data, bid = self.sim.data._data, robot.base_body_id
+            R = data.xmat[bid].reshape(3, 3)
+            pos = R.T @ (data.site_xpos[eef_site] - data.xpos[bid])
+            obs_cache["_eef_R_B"] = R.T @ data.site_xmat[eef_site].reshape(3, 3)
             return pos
 
         @sensor(modality="robot0_proprio")
@@ -473,7 +508,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
         @sensor(modality="object")
         def base_pose(obs_cache):
-            return robot.get_base_pose().as_array()
+            return robot.base_pose_array()
 
         sensors = [robot0_base_to_eef_pos, robot0_base_to_eef_quat, robot0_gripper_qpos_history, base_pose]
         if self.has_offscreen_renderer:
@@ -494,10 +529,10 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         whose id the env stores in attribute ``body_id_attr``."""
 
         def pos(obs_cache):
-            return np.array(self.sim.data.body_xpos[getattr(self, body_id_attr)])
+            return np.array(self.sim.data._data.xpos[getattr(self, body_id_attr)])
 
         def quat(obs_cache):
-            return convert_quat(np.array(self.sim.data.body_xquat[getattr(self, body_id_attr)]), to="xyzw")
+            return convert_quat(np.array(self.sim.data._data.xquat[getattr(self, body_id_attr)]), to="xyzw")
 
         pos.__name__, quat.__name__ = f"{name}_pos", f"{name}_quat"
         return [sensor(modality="object")(pos), sensor(modality="object")(quat)]
