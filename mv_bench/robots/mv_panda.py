@@ -423,6 +423,11 @@ class MVPandaRobot(FixedBaseRobot):
             )
 
     def setup_references(self):
+        """robosuite's references (indices and ids of the robot's joints, actuators and
+        sites) and ours, made once per MjSim: a model's names and ids do not change between
+        resets, and robosuite asks for them again at each one (a hard reset makes a new sim)."""
+        if self.references_sim is self.sim:
+            return
         super().setup_references()
         prefix = self.robot_model.base.naming_prefix
         self._ref_base_qpos = np.array([self.sim.model.get_joint_qpos_addr(prefix + j) for j in BASE_JOINTS])

@@ -285,11 +285,9 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
             robot = self.robots[0]
             robot.set_base_pose(self._sample_base_pose())
             # the robot's sim references are (re)made inside super()._reset_internal();
-            # the start-pose hook needs them first: made here for a new sim only (a model's
-            # names and ids do not change between resets)
-            if robot.references_sim is not self.sim:
-                robot.reset_sim(self.sim)
-                robot.setup_references()
+            # the start-pose hook needs them first
+            robot.reset_sim(self.sim)
+            robot.setup_references()
             self._prepare_robot_start()
         super()._reset_internal()
         if not self.deterministic_reset:
