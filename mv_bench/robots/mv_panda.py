@@ -455,17 +455,14 @@ class MVPandaRobot(FixedBaseRobot):
         pf = self.robot_model.naming_prefix
         modality = f"{pf}proprio"
 
-        @sensor(modality=modality)
-        def joint_pos(obs_cache):
-            return self.sim.data._data.qpos[self._obs_index["joint_pos"]]
+        def indexed(name, field, index):
+            """A sensor ``name``: MjData's array ``field`` at the index array ``_obs_index[index]``."""
 
-        @sensor(modality=modality)
-        def joint_vel(obs_cache):
-            return self.sim.data._data.qvel[self._obs_index["joint_vel"]]
+            def read(obs_cache):
+                return getattr(self.sim.data._data, field)[self._obs_index[index]]
 
-        @sensor(modality=modality)
-        def joint_acc(obs_cache):
-            return self.sim.data._data.qacc[self._obs_index["joint_vel"]]
+            read.__name__ = name
+            return sensor(modality=modality)(read)
 
         @sensor(modality=modality)
         def eef_pos(obs_cache):
@@ -479,15 +476,12 @@ class MVPandaRobot(FixedBaseRobot):
         def eef_quat_site(obs_cache):
             return T.mat2quat(self.sim.data._data.site_xmat[self.eef_site_id["right"]].reshape((3, 3)))
 
-        @sensor(modality=modality)
-        def gripper_qpos(obs_cache):
-            return self.sim.data._data.qpos[self._obs_index["gripper_qpos"]]
-
-        @sensor(modality=modality)
-        def gripper_qvel(obs_cache):
-            return self.sim.data._data.qvel[self._obs_index["gripper_qvel"]]
-
-        for fn in (joint_pos, joint_vel, joint_acc, eef_pos, eef_quat, eef_quat_site, gripper_qpos, gripper_qvel):
+        sensors = (
+            indexed("joint_pos", "qpos", "joint_pos"), indexed("joint_vel", "qvel", "joint_vel"),
+            indexed("joint_acc", "qacc", "joint_vel"), eef_pos, eef_quat, eef_quat_site,
+            indexed("gripper_qpos", "qpos", "gripper_qpos"), indexed("gripper_qvel", "qvel", "gripper_qvel"),
+        )  # fmt: skip
+        for fn in sensors:
             observables[pf + fn.__name__].set_sensor(fn)
         return observables
 
