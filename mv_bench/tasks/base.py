@@ -284,8 +284,8 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         if not self.deterministic_reset:
             robot = self.robots[0]
             robot.set_base_pose(self._sample_base_pose())
-            # the robot's sim references are (re)made inside super()._reset_internal();
-            # the start-pose hook needs them first
+            # the start-pose hook needs the robot's sim references before
+            # super()._reset_internal() asks for them (made once per sim)
             robot.reset_sim(self.sim)
             robot.setup_references()
             self._prepare_robot_start()
@@ -400,6 +400,12 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         if force:
             super()._update_observables(force=True)
 
+    def polls_observables_at_step_end_only(self) -> bool:
+        """True if this env's ``_update_observables`` is MVEnv's (a class or an instance
+        may set its own): nothing polls the observables between substeps, and the
+        observations come from one pass at the end of a step."""
+        return getattr(self._update_observables, "__func__", None) is MVEnv._update_observables
+
     def _get_observations(self, force_update=False):
         """robosuite's ``_get_observations(force_update=True)`` in one pass: each enabled
         observable updated as ``Observable.update(force=True)`` does (its sensor, corrupter
@@ -407,7 +413,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         gathered, per modality too, as robosuite gathers them; the same dict, values and
         observable state, without robosuite's per-observable method and property calls. An
         env with an ``_update_observables`` of its own gets robosuite's code, which calls it."""
-        if getattr(self._update_observables, "__func__", None) is not MVEnv._update_observables:
+        if not self.polls_observables_at_step_end_only():
             return super()._get_observations(force_update=True)
         cache, dt = self._obs_cache, self.model_timestep
         observations, by_modality = OrderedDict(), OrderedDict()

@@ -56,7 +56,6 @@ bindings, and an overflow raises ``mujoco.FatalError`` as without this mixin.
 from __future__ import annotations
 
 import ctypes
-import functools
 import os
 
 import mujoco
@@ -205,14 +204,6 @@ def sensor_skip_reason(model) -> str | None:
     return None
 
 
-@functools.cache
-def _mv_env_update_observables():
-    """``MVEnv._update_observables`` (imported late: MVEnv's module imports this one)."""
-    from mv_bench.tasks.base import MVEnv
-
-    return MVEnv._update_observables
-
-
 class FusedStepMixin:
     """Env mixin (before robosuite's env class in the bases) that sets each control step's
     goals with ``MVPandaRobot.fused_policy_step`` and runs its substeps in
@@ -240,7 +231,7 @@ class FusedStepMixin:
         if getattr(self._pre_action, "__func__", None) is not RobotEnv._pre_action:
             return f"{type(self).__name__} overrides _pre_action"
         # the loop skips the per-substep observable polls, which MVEnv's version makes no-ops
-        if getattr(self._update_observables, "__func__", None) is not _mv_env_update_observables():
+        if not self.polls_observables_at_step_end_only():
             return f"{type(self).__name__} overrides _update_observables"
         if len(self.robots) != 1 or getattr(self.robots[0].control, "__func__", None) is not MVPandaRobot.control:
             return "not one MVPandaRobot (or one with its own control)"
