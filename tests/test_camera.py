@@ -9,6 +9,7 @@ from mv_bench.robots.camera import (
     camera_intrinsics,
     check_rigid_transform,
     denormalize_depth,
+    depth_images_from_zbuffer,
     normalize_depth,
     optical_pose_from_mujoco,
     project_points,
@@ -147,6 +148,36 @@ def test_zbuffer_to_metric_inverts_opengl_depth(n, f):
     assert zbuffer_to_metric(0.0, n, f) == pytest.approx(n) and zbuffer_to_metric(1.0, n, f) == pytest.approx(f)
     with pytest.raises(ValueError):
         zbuffer_to_metric(zbuf, f, n)
+
+
+
+@pytest.mark.parametrize("znear, zfar, near, far", [(0.0102, 51.0, 0.1, 2.0), (0.05, 10.0, 0.0, 1.5), (0.3, 3.0, 0.3, 2.9)])
+def test_depth_images_are_the_numpy_conversions_bit_for_bit(znear, zfar, near, far):
+    """The one-pass images are zbuffer_to_metric (flipped to top row first) as float32 and
+    normalize_depth of that, to the bit, NaN, clipped values and the buffer's ends included."""
+    rng = np.random.default_rng(0)
+    for trial in range(30):
+        zbuf = rng.uniform(0.0, 1.0, size=(48, 64)).astype(np.float32)
+        if trial % 2:  # most of a real buffer lies close to 1
+            zbuf = np.clip(1.0 - rng.exponential(1e-3, size=(48, 64)), 0.0, 1.0).astype(np.float32)
+        zbuf[0, :5] = [0.0, 1.0, np.nan, 0.5, np.nextafter(np.float32(1.0), np.float32(0.0))]
+        metric, normalised = depth_images_from_zbuffer(zbuf, znear, zfar, near, far)
+        expected_metric = zbuffer_to_metric(zbuf[::-1], znear, zfar).astype(np.float32)
+        expected_normalised = normalize_depth(expected_metric, near, far)[..., None]
+        for got, expected in ((metric, expected_metric), (normalised, expected_normalised)):
+            assert got.dtype == expected.dtype and got.shape == expected.shape
+            assert got.tobytes() == expected.tobytes()
+    # row 0 of the result is the buffer's last row (the image's top)
+    zbuf = np.zeros((2, 3), np.float32)
+    zbuf[1] = 1.0
+    metric, _ = depth_images_from_zbuffer(zbuf, 0.1, 10.0, 0.0, 1.0)
+    assert metric[0] == pytest.approx(10.0) and metric[1] == pytest.approx(0.1)
+    with pytest.raises(ValueError):
+        depth_images_from_zbuffer(zbuf, 10.0, 0.1, 0.0, 1.0)
+    with pytest.raises(ValueError):
+        depth_images_from_zbuffer(zbuf, 0.1, 10.0, 1.0, 1.0)
+    with pytest.raises(ValueError):
+        depth_images_from_zbuffer(zbuf[0], 0.1, 10.0, 0.0, 1.0)
 
 
 def test_mujoco_to_optical():

@@ -145,6 +145,27 @@ def test_random_actions_out_of_range_are_bit_identical(task, ref_frame):
         fused.close()
 
 
+def test_gripper_commands_are_robosuites_for_zero_and_out_of_range_actions():
+    """The lean gripper command of the fused policy step (``MVPandaRobot._grip_command``) is
+    robosuite's: a zero and a negative-zero action (sign 0), actions beyond [-1, 1], and runs
+    of one sign that saturate the command, with the state it leaves compared at every step."""
+    ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
+    try:
+        assert fused.robots[0]._grip_lean is not None
+        obs_ref, obs_fused = ref.reset(seed=1), fused.reset(seed=1)
+        rng = np.random.default_rng(3)
+        grips = [0.0, -0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -3.0, 0.5, -0.0, -1.0, 0.0, 2.5, -0.2, 1e-300]
+        for t, grip in enumerate(grips):
+            action = np.append(rng.uniform(-1, 1, ref.action_dim - 1), grip)
+            obs_ref, r_ref, done, info_ref = ref.step(action)
+            obs_fused, r_fused, done_fused, info_fused = fused.step(action)
+            _assert_same(ref, fused, obs_ref, obs_fused, f"step {t}")
+            _assert_same_robot_bookkeeping(ref, fused)
+    finally:
+        ref.close()
+        fused.close()
+
+
 @pytest.mark.parametrize("use_ori", (True, False))
 @pytest.mark.parametrize("mode", ("achieved", "desired"))
 @pytest.mark.parametrize("ref_frame", ("base", "world"))

@@ -20,6 +20,7 @@ Frames and conventions used throughout ``mv_bench``:
 * Depth ``z``: metric distance along the optical axis (the camera-frame z
   coordinate) in metres, not the Euclidean length of the ray.
 """
+import numba
 import numpy as np
 
 # R_optical = R_mujoco_cam @ MUJOCO_TO_OPTICAL: x is shared, y flips (up -> down),
@@ -202,6 +203,53 @@ def zbuffer_to_metric(zbuf, znear, zfar):
     zbuf = np.asarray(zbuf, dtype=float)
     return znear / (1.0 - zbuf * (1.0 - znear / zfar))
 
+
+
+def depth_images_from_zbuffer(zbuf, znear, zfar, near, far):
+    """Metric and normalised depth images from a raw OpenGL depth buffer, in one pass.
+
+    Args:
+        zbuf: (H, W) depth-buffer values in [0, 1] (unitless), bottom row first, as
+            MuJoCo's readback gives them.
+        znear, zfar: the near and far clipping distances in metres (see
+            :func:`zbuffer_to_metric`).
+        near, far: the depths (metres) that :func:`normalize_depth` maps to 0 and 1.
+
+    Returns:
+        ``(metric, normalised)``, top row first: ``metric`` (H, W) float32 metres along the
+        optical axis, ``normalised`` (H, W, 1) float32 in [0, 1]. They are, bit for bit,
+        ``zbuffer_to_metric(zbuf[::-1], znear, zfar).astype(np.float32)`` and
+        ``normalize_depth(metric, near, far)[..., None]``: the same IEEE operations on
+        the same values, element by element (tests/test_camera.py compares them).
+    """
+    if not (np.isfinite(znear) and np.isfinite(zfar) and 0.0 < znear < zfar):
+        raise ValueError(f"need finite 0 < znear < zfar, got {znear!r}, {zfar!r}")
+    _check_near_far(near, far, ("near", "far"))
+    zbuf = np.asarray(zbuf)
+    if zbuf.ndim != 2:
+        raise ValueError(f"zbuf must be (H, W), got shape {zbuf.shape}")
+    return _depth_images(zbuf, float(znear), float(1.0 - znear / zfar), float(near), float(far - near))
+
+
+@numba.njit(cache=True, nogil=True)
+def _depth_images(zbuf, znear, keep, near, span):
+    """``depth_images_from_zbuffer``'s loop; ``keep = 1 - znear / zfar``, ``span = far - near``."""
+    h, w = zbuf.shape
+    metric = np.empty((h, w), np.float32)
+    normalised = np.empty((h, w, 1), np.float32)
+    for i in range(h):
+        row = h - 1 - i
+        for j in range(w):
+            z = np.float32(znear / (1.0 - np.float64(zbuf[row, j]) * keep))
+            d = (np.float64(z) - near) / span
+            # numpy's clip, NaN and signed zeros included: max(d, 0) then min(., 1), each
+            # keeping a NaN first operand and otherwise taking (a > b ? a : b) / (a < b ? a : b)
+            if not np.isnan(d):
+                d = d if d > 0.0 else 0.0
+                d = d if d < 1.0 else 1.0
+            metric[i, j] = z
+            normalised[i, j, 0] = np.float32(d)
+    return metric, normalised
 
 def optical_pose_from_mujoco(pos, xmat):
     """Pose of a MuJoCo camera's OPTICAL frame in the world.

@@ -487,7 +487,8 @@ class FastOSC(OperationalSpaceController):
     def set_goal_lean(self, action):
         """The goal that ``set_goal(action)`` sets, with the same numpy operations on the same
         values (so the same bits), less the work whose results robosuite discards (the
-        quaternion of ``mat2pose``, a second inverse of the same origin pose). Runs in the
+        quaternion of ``mat2pose``, a second inverse of the same origin pose) or repeats (a
+        second product with it, for the position). Runs in the
         fused policy step (``MVPandaRobot.fused_policy_step``); ``set_goal`` where
         ``lean_goal_reason`` is not None.
 
@@ -503,12 +504,13 @@ class FastOSC(OperationalSpaceController):
         if self._goal_update_mode == "desired":
             pos, ori = self.goal_pos, self.goal_ori
         elif self.input_ref_frame == "base":
-            # the reference site's pose in the base frame: inv(T_W_base) @ T_W_site
-            origin_inv = T.pose_inv(T.make_pose(self.origin_pos, self.origin_ori))
-            point = np.eye(4)
-            point[:3, 3] = self.ref_pos
-            pos = origin_inv.dot(point)[:3, 3]
-            ori = origin_inv.dot(T.make_pose(self.ref_pos, self.ref_ori_mat))[:3, :3]
+            # the reference site's pose in the base frame, inv(T_W_base) @ T_W_site. robosuite's
+            # world_to_origin_frame takes the position from a second product, whose right
+            # factor (the identity, the position in its last column) differs from this one's
+            # in columns 0-2 only; column 3 of a product depends on column 3 of its right
+            # factor alone, so this product gives both, bit for bit.
+            site_B = T.pose_inv(T.make_pose(self.origin_pos, self.origin_ori)).dot(T.make_pose(self.ref_pos, self.ref_ori_mat))
+            pos, ori = site_B[:3, 3], site_B[:3, :3]
         else:
             pos, ori = self.ref_pos, self.ref_ori_mat
         self.goal_pos = _f64(pos + scaled[0:3])

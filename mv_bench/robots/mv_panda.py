@@ -327,6 +327,7 @@ class MVPandaRobot(FixedBaseRobot):
         if "right_gripper" in self.part_controllers:
             self._grip_actuators = np.array(self._ref_actuators_indexes_dict["right_gripper"])
             self._grip_ctrl_range = self.sim.model.actuator_ctrlrange[self._grip_actuators].T.copy()
+            self._grip_lean = self._lean_grip_constants()
         # sensordata slices of the hand's force and torque sensors (what ee_force/ee_torque read)
         model, sensors = self.sim.model, self.gripper["right"].important_sensors
         self._ft_slices = []
@@ -391,15 +392,62 @@ class MVPandaRobot(FixedBaseRobot):
         start, end = split["right"]
         arm.set_goal_lean(action[start:end])
         start, end = split["right_gripper"]
-        grip.set_goal(self.gripper["right"].format_action(action[start:end]))
         data = self.sim.data
-        data.ctrl[self._grip_actuators] = np.clip(grip.run_controller(), self._grip_ctrl_range[0], self._grip_ctrl_range[1])
+        data.ctrl[self._grip_actuators] = np.clip(self._grip_command(action[start:end]), *self._grip_ctrl_range)
         sensordata = data.sensordata
         self._deferred_pushes.append((
             self._joint_positions, np.array(action), self.torques,
             *(np.array(sensordata[s]) for s in self._ft_slices),
             arm.ref_pos.copy(), arm.ref_ori_mat.copy(), arm._ref_vel6.copy(),
         ))  # fmt: skip
+
+    def _lean_grip_constants(self):
+        """What :meth:`_grip_command` needs to compute robosuite's gripper command itself, or
+        None where it hands the command to robosuite's code: a gripper model other than
+        robosuite's Panda gripper (whose ``format_action`` steps the command by ``speed``
+        towards the sign of the action), or a grip controller other than the simple one with
+        action scaling and no interpolator."""
+        grip, model = self.part_controllers["right_gripper"], self.gripper["right"]
+        if type(model).format_action is not PandaGripper.format_action or type(model).speed is not PandaGripper.speed:
+            return None
+        if type(grip) is not SimpleGripController or not grip.use_action_scaling or grip.interpolator is not None:
+            return None
+        # the terms robosuite computes at every call, from values fixed once loaded
+        ctrl_range = np.stack([grip.actuator_min, grip.actuator_max], axis=-1)
+        return {
+            "step": np.array([-1.0, 1.0]) * model.speed,
+            "bias": 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0]),
+            "weight": 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0]),
+            "qpos": np.array(grip.qpos_index, dtype=np.intp),
+            "qvel": np.array(grip.qvel_index, dtype=np.intp),
+        }
+
+    def _grip_command(self, grip_action):
+        """The gripper's command (actuator units, before the ``ctrl`` range clip) for the
+        gripper part ``grip_action`` of a policy action: what
+        ``grip.set_goal(model.format_action(grip_action))`` then ``grip.run_controller()``
+        return, with the same state left (the model's ``current_action``, the controller's
+        joint state, goal, velocities and update flag) and the same numpy operations on the
+        same values, less robosuite's call layers and the terms it recomputes from fixed
+        values. robosuite's code where ``_lean_grip_constants`` gave None."""
+        grip, model, lean = self.part_controllers["right_gripper"], self.gripper["right"], self._grip_lean
+        if lean is None or grip.action_scale is None:  # action_scale: set by the first scale_action
+            grip.set_goal(model.format_action(grip_action))
+            return grip.run_controller()
+        assert len(grip_action) == model.dof
+        current = model.current_action = np.clip(model.current_action + lean["step"] * np.sign(grip_action), -1.0, 1.0)
+        # SimpleGripController.set_goal: update(), then the scaled goal
+        if grip.new_update:
+            data = self.sim.data._data
+            grip.joint_pos, grip.joint_vel = data.qpos[lean["qpos"]], data.qvel[lean["qvel"]]
+            grip.new_update = False
+        assert len(current) == grip.control_dim
+        clipped = np.clip(current, grip.input_min, grip.input_max)
+        grip.goal_qvel = (clipped - grip.action_input_transform) * grip.action_scale + grip.action_output_transform
+        # run_controller: velocities from the goal, then mark the state stale
+        grip.vels = lean["bias"] + lean["weight"] * np.array(grip.goal_qvel)
+        grip.new_update = True
+        return grip.vels
 
     def _apply_deferred_pushes(self):
         """Push the values recorded by :meth:`fused_policy_step` into robosuite's buffers, in

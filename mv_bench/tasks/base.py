@@ -45,7 +45,7 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
 from robosuite.models.grippers import GripperModel
 from robosuite.models.tasks import ManipulationTask
-from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.observables import NO_CORRUPTION, NO_DELAY, NO_FILTER, Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
 from mv_bench.robots import camera as cam
@@ -417,27 +417,36 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
             return super()._get_observations(force_update=True)
         cache, dt = self._obs_cache, self.model_timestep
         observations, by_modality = OrderedDict(), OrderedDict()
+        skipped_modality = None if robosuite_macros.CONCATENATE_IMAGES else "image-state"
         for name, o in self._observables.items():
             if not o._enabled:
                 continue
             o._time_since_last_sample += dt
-            obs = np.array(o._filter(o._corrupter(o._sensor(cache))))
+            # robosuite's defaults for the corrupter and the filter are identities, and its
+            # default delayer returns 0.0: their calls are skipped, their results kept
+            obs = o._sensor(cache)
+            if o._corrupter is not NO_CORRUPTION:
+                obs = o._corrupter(obs)
+            if o._filter is not NO_FILTER:
+                obs = o._filter(obs)
+            obs = np.array(obs)
             value = obs[0] if obs.ndim == 1 and obs.shape[0] == 1 else obs
             o._current_observed_value = value
             cache[o.name] = np.array(value)
             o._sampled = True
-            o._current_delay = o._delayer()
+            o._current_delay = 0.0 if o._delayer is NO_DELAY else o._delayer()
             if o._time_since_last_sample >= o._sampling_timestep:
                 o._time_since_last_sample %= o._sampling_timestep
                 o._sampled = False
             if o._active:
                 observations[name] = value
                 modality = o._sensor.__modality__ + "-state"
-                as_array = [value] if type(value) in (int, float) or not value.shape else value
-                by_modality.setdefault(modality, []).append(np.array(as_array))
+                if modality != skipped_modality:
+                    # robosuite concatenates copies; the concatenation is a new array either way
+                    as_array = np.array([value]) if type(value) in (int, float) or not value.shape else value
+                    by_modality.setdefault(modality, []).append(as_array)
         for modality, values in by_modality.items():
-            if modality != "image-state" or robosuite_macros.CONCATENATE_IMAGES:
-                observations[modality] = np.concatenate(values, axis=-1)
+            observations[modality] = np.concatenate(values, axis=-1)
         return observations
 
     # --- observations -------------------------------------------------------------------
@@ -460,10 +469,17 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
     def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
         """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
+        return self._render_basecam_images(width, height)[:2]
+
+    def _render_basecam_images(self, width, height):
+        """The base camera's rgb uint8 (H, W, 3), metric depth float32 (H, W) in metres and
+        normalised depth float32 (H, W, 1) (``normalize_depth`` of the metric one), row 0
+        at the top, from one render."""
         rgb, zbuf = self._render_basecam_raw(width, height, depth=True)
         extent = self.sim.model.stat.extent
         znear, zfar = self.sim.model.vis.map.znear * extent, self.sim.model.vis.map.zfar * extent
-        return rgb[::-1], cam.zbuffer_to_metric(zbuf[::-1], znear, zfar).astype(np.float32)
+        metric, normalised = cam.depth_images_from_zbuffer(zbuf, znear, zfar, self.depth_near, self.depth_far)
+        return rgb[::-1], metric, normalised
 
     def normalize_depth(self, depth_m):
         return cam.normalize_depth(depth_m, self.depth_near, self.depth_far)
@@ -483,14 +499,16 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
         @sensor(modality="image")
         def basecam_image(obs_cache):
-            rgb, depth = self.render_basecam()
-            obs_cache["basecam_depth_m"] = depth
+            rgb, obs_cache["basecam_depth_m"], obs_cache["_basecam_depth_normalised"] = self._render_basecam_images(
+                mv_panda.CAMERA_WIDTH, mv_panda.CAMERA_HEIGHT
+            )
             return rgb
 
         @sensor(modality="image")
         def basecam_depth(obs_cache):
-            depth = obs_cache["basecam_depth_m"] if "basecam_depth_m" in obs_cache else self.render_basecam()[1]
-            return self.normalize_depth(depth)[..., None]
+            if "_basecam_depth_normalised" in obs_cache:
+                return obs_cache["_basecam_depth_normalised"]
+            return self._render_basecam_images(mv_panda.CAMERA_WIDTH, mv_panda.CAMERA_HEIGHT)[2]
 
         @sensor(modality="robot0_proprio")
         def robot0_base_to_eef_pos(obs_cache):
