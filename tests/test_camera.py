@@ -151,7 +151,9 @@ def test_zbuffer_to_metric_inverts_opengl_depth(n, f):
 
 
 
-@pytest.mark.parametrize("znear, zfar, near, far", [(0.0102, 51.0, 0.1, 2.0), (0.05, 10.0, 0.0, 1.5), (0.3, 3.0, 0.3, 2.9)])
+@pytest.mark.parametrize(
+    "znear, zfar, near, far", [(0.0102, 51.0, 0.1, 2.0), (0.05, 10.0, 0.0, 1.5), (0.3, 3.0, 0.3, 2.9)]
+)
 def test_depth_images_are_the_numpy_conversions_bit_for_bit(znear, zfar, near, far):
     """The one-pass images are zbuffer_to_metric (flipped to top row first) as float32 and
     normalize_depth of that, to the bit, NaN, clipped values and the buffer's ends included."""

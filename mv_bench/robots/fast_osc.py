@@ -509,7 +509,8 @@ class FastOSC(OperationalSpaceController):
             # factor (the identity, the position in its last column) differs from this one's
             # in columns 0-2 only; column 3 of a product depends on column 3 of its right
             # factor alone, so this product gives both, bit for bit.
-            site_B = T.pose_inv(T.make_pose(self.origin_pos, self.origin_ori)).dot(T.make_pose(self.ref_pos, self.ref_ori_mat))
+            origin_inv = T.pose_inv(T.make_pose(self.origin_pos, self.origin_ori))
+            site_B = origin_inv.dot(T.make_pose(self.ref_pos, self.ref_ori_mat))
             pos, ori = site_B[:3, 3], site_B[:3, :3]
         else:
             pos, ori = self.ref_pos, self.ref_ori_mat

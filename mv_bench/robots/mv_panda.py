@@ -379,9 +379,9 @@ class MVPandaRobot(FixedBaseRobot):
         ``mj_step1``, less the arm's torques, which ``FusedStepMixin``'s compiled loop
         computes and writes next: the arm's origin (base-site pose) and goal
         (``FastOSC.set_goal_lean``), the gripper's command into ``ctrl`` (robosuite's
-        gripper code), and the proprioceptive buffers' pushes, recorded and applied when a
-        buffer is next read (``_apply_deferred_pushes``). Same values as robosuite's code;
-        only where :meth:`fused_policy_reason` is None."""
+        gripper arithmetic, :meth:`_grip_command`), and the proprioceptive buffers'
+        pushes, recorded and applied when a buffer is next read (``_apply_deferred_pushes``).
+        Same values as robosuite's code; only where :meth:`fused_policy_reason` is None."""
         assert len(action) == self.action_dim, "environment got invalid action dimension -- expected {}, got {}".format(
             self.action_dim, len(action)
         )

@@ -11,9 +11,9 @@ compute the torques and write them, and ``MVEnv._update_observables`` does nothi
 
 :class:`FusedStepMixin` runs a control step as: ``sim.step1`` of the policy substep (through
 the bindings); ``MVPandaRobot.fused_policy_step``, the policy substep's control in Python
-less the arm's torques (the arm's origin and goal with robosuite's arithmetic, the
-gripper's command into ``ctrl`` with robosuite's gripper code, the proprioceptive buffers'
-pushes recorded and applied when a buffer is read); then one compiled (numba) loop over all
+less the arm's torques (the arm's origin and goal, and the gripper's command into
+``ctrl``, with robosuite's arithmetic; the proprioceptive buffers' pushes recorded and
+applied when a buffer is read); then one compiled (numba) loop over all
 50 substeps, the first entered after its ``mj_step1``, that calls MuJoCo's C functions
 ``mj_step1``, ``mj_jacSite`` and ``mj_step2`` itself, with FastOSC's kernels
 (``_gather_state``, ``_osc_torques``) on the same MjData arrays, in the same order and with
