@@ -204,7 +204,6 @@ def zbuffer_to_metric(zbuf, znear, zfar):
     return znear / (1.0 - zbuf * (1.0 - znear / zfar))
 
 
-
 def depth_images_from_zbuffer(zbuf, znear, zfar, near, far):
     """Metric and normalised depth images from a raw OpenGL depth buffer, in one pass.
 
@@ -250,6 +249,7 @@ def _depth_images(zbuf, znear, keep, near, span):
             metric[i, j] = z
             normalised[i, j, 0] = np.float32(d)
     return metric, normalised
+
 
 def optical_pose_from_mujoco(pos, xmat):
     """Pose of a MuJoCo camera's OPTICAL frame in the world.

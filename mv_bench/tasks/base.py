@@ -499,7 +499,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
         @sensor(modality="image")
         def basecam_image(obs_cache):
-            rgb, obs_cache["basecam_depth_m"], obs_cache["_basecam_depth_normalised"] = self._render_basecam_images(
+            rgb, _, obs_cache["_basecam_depth_normalised"] = self._render_basecam_images(
                 mv_panda.CAMERA_WIDTH, mv_panda.CAMERA_HEIGHT
             )
             return rgb
