@@ -451,7 +451,8 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
 
     # --- observations -------------------------------------------------------------------
     def _finger_qpos(self) -> np.ndarray:
-        return np.array(self.sim.data.qpos[self.robots[0]._ref_gripper_joint_pos_indexes["right"]])
+        # the robot's index array for its gripper_qpos sensor (a fancy index: a new array)
+        return self.sim.data._data.qpos[self.robots[0]._obs_index["gripper_qpos"]]
 
     def _render_basecam_raw(self, width, height, **flags):
         """``sim.render`` of the base camera in this env's GL context, with the poses up to
