@@ -1,8 +1,12 @@
 """The mv_bench tasks. Importing this package registers them with robosuite.
 
+Importing it also makes robosuite free a render context in its own GL context
+(``mv_bench.tasks.gl_contexts``).
+
 Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
+from mv_bench.tasks import gl_contexts
 from mv_bench.tasks.base import POLICY_KEYS, VIEWS, MVEnv, NonFiniteActionError
 from mv_bench.tasks.registry import TASKS
 
@@ -13,6 +17,9 @@ from mv_bench.tasks.stack import MVStack  # noqa: E402,F401
 from mv_bench.tasks.door import MVDoor  # noqa: E402,F401
 from mv_bench.tasks.drawer import MVDrawer  # noqa: E402,F401
 from mv_bench.tasks.pick_and_insert import MVPickAndInsert  # noqa: E402,F401
+
+# with several envs in one process, closing one must not break another's rendering
+gl_contexts.install()
 
 
 class UnknownTaskError(ValueError):

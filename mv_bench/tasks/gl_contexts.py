@@ -1,0 +1,57 @@
+"""robosuite's offscreen render contexts, freed in their own GL context.
+
+robosuite 1.5.2's ``MjRenderContext.__del__`` frees MuJoCo's GL objects (the offscreen
+framebuffer, its buffers, the mesh lists, the textures) in whatever GL context is current
+when it runs, and only then destroys its own. GL object names are numbered per context,
+so with several envs in one process, closing one env, or the garbage collector reclaiming
+the render context of a robosuite env that rebuilt its sim (a hard reset), deletes the
+same-numbered objects of the env rendered last. That env then renders without a
+framebuffer or meshes, silently: wrong images, and much faster ones.
+
+:func:`install` wraps the destructor so that, under EGL (what mv_bench renders with by
+default), it makes its own context current first and afterwards makes current again the
+context that was current before, so an env that relies on its context staying current
+(robosuite's own render path does) is not left without one. Under other GL backends
+robosuite's destructor is kept as it is.
+"""
+from __future__ import annotations
+
+import sys
+
+from robosuite.utils import binding_utils
+
+_WRAPPED = "_mv_bench_frees_in_own_context"
+
+
+#: robosuite's EGL context module; loaded (by robosuite) only when it renders with EGL
+_EGL_CONTEXT_MODULE = "robosuite.renderers.context.egl_context"
+
+
+def _freeing_in_own_context(robosuite_del):
+    def __del__(self):
+        egl_context = sys.modules.get(_EGL_CONTEXT_MODULE)
+        gl_ctx = getattr(self, "gl_ctx", None)
+        own = getattr(gl_ctx, "_context", None)
+        if egl_context is None or not isinstance(gl_ctx, egl_context.EGLGLContext) or not own:
+            robosuite_del(self)
+            return
+        EGL = egl_context.EGL
+        previous = EGL.eglGetCurrentContext()
+        restore = bool(previous) and previous.address != own.address
+        gl_ctx.make_current()
+        try:
+            robosuite_del(self)  # frees MuJoCo's objects, then destroys the context
+        finally:
+            if restore:
+                EGL.eglMakeCurrent(egl_context.EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, previous)
+
+    setattr(__del__, _WRAPPED, True)
+    __del__.__doc__ = robosuite_del.__doc__
+    return __del__
+
+
+def install() -> None:
+    """Make ``MjRenderContext.__del__`` free in its own GL context (idempotent)."""
+    cls = binding_utils.MjRenderContext
+    if not getattr(cls.__del__, _WRAPPED, False):
+        cls.__del__ = _freeing_in_own_context(cls.__del__)

@@ -1,0 +1,46 @@
+"""Several envs in one process: freeing one env's render context (closing the env, or a
+hard reset rebuilding its sim) leaves every other env's images as they were, and the GL
+context that was current stays current (``mv_bench.tasks.gl_contexts``)."""
+import gc
+import weakref
+
+import numpy as np
+
+from mv_bench.tasks import make_env
+
+
+def _images(env):
+    rgb, depth = env.render_basecam()
+    return rgb.tobytes() + depth.tobytes()
+
+
+def _robosuite_render(env):
+    """robosuite's own render path, which renders in whatever GL context is current."""
+    return env.sim.render(camera_name=env.robots[0].camera_name, width=64, height=48, depth=True)
+
+
+def test_closing_an_env_leaves_the_last_rendered_envs_images_alone():
+    first, second = make_env("lift", view="fixed", seed=0), make_env("door", view="fixed", seed=0)
+    first.reset(), second.reset()
+    before, before_robosuite = _images(second), _robosuite_render(second)
+    first.close()  # with the second env's context current
+    after_robosuite = _robosuite_render(second)  # the second env's context is still current
+    for a, b in zip(before_robosuite, after_robosuite):
+        np.testing.assert_array_equal(a, b)
+    assert _images(second) == before
+    second.close()
+
+
+def test_a_garbage_collected_render_context_leaves_the_current_envs_images_alone():
+    """A hard reset drops the old sim, whose render context the garbage collector frees
+    later, at whatever moment (with another env's context current, here)."""
+    rebuilt, other = make_env("lift", view="fixed", seed=0, hard_reset=True), make_env("door", view="fixed", seed=0)
+    other.reset()
+    dropped = weakref.ref(rebuilt.sim._render_context_offscreen)
+    rebuilt.reset()  # a new sim and render context
+    rebuilt_images, other_images = _images(rebuilt), _images(other)  # the other env's context is current
+    gc.collect()
+    assert dropped() is None, "the old render context was not freed"
+    assert _images(other) == other_images
+    assert _images(rebuilt) == rebuilt_images
+    other.close(), rebuilt.close()
