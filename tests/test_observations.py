@@ -2,7 +2,8 @@
 proprioceptive sensors return what robosuite's own sensors return (value, dtype, shape),
 and MVEnv's one-pass ``_get_observations`` builds the same dict, cache and observable
 state as robosuite's ``_get_observations(force_update=True)``, corrupters, filters and
-delayers included."""
+delayers included; and the base camera's render, which leaves robosuite's mjgui markers
+out, gives the images it would give with them drawn."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,6 +12,7 @@ from robosuite.environments.base import MujocoEnv
 from robosuite.robots.fixed_base_robot import FixedBaseRobot
 
 from mv_bench.tasks import TASKS, make_env
+from mv_bench.tasks.base import MVArena
 
 OBSERVABLE_STATE = ("_time_since_last_sample", "_sampled", "_current_delay")
 
@@ -77,3 +79,34 @@ def test_one_pass_observations_equal_robosuites(task):
         (obs_a, *_), (obs_b, *_) = ours.step(action), stock.step(action)
     ours.close()
     stock.close()
+
+
+MJGUI_MARKERS = {f"{side}_eef_target_{shape}" for side in ("left", "right") for shape in ("box", "sphere")}
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_base_camera_images_are_those_with_robosuites_mjgui_markers_drawn(task):
+    """The offscreen render leaves out geom group ``MJGUI_MARKER_GROUP``, which holds
+    robosuite's mjgui markers and nothing else; drawing them changes no byte of the RGB
+    image, the depth or the segmentation, over random steps and base poses."""
+    env = make_env(task, view="multiview", seed=2)
+    m, group = env.sim.model, MVArena.MJGUI_MARKER_GROUP
+    assert {m.geom_id2name(g) for g in range(m.ngeom) if m.geom_group[g] == group} == MJGUI_MARKERS
+    rng = np.random.default_rng(0)
+    low, high = env.action_spec
+    env.reset()
+    vopt = env.sim._render_context_offscreen.vopt
+    for t in range(24):
+        assert vopt.geomgroup[group] == 0, "the markers are drawn"
+        images = []
+        for shown in (0, 1):
+            vopt.geomgroup[group] = shown
+            rgb, depth, normalised = env._render_basecam_images(64, 48)
+            images.append((rgb, depth, normalised, env.render_basecam_segmentation()))
+        vopt.geomgroup[group] = 0
+        for name, hidden, drawn in zip(("rgb", "depth", "normalised depth", "segmentation"), *images):
+            assert hidden.tobytes() == drawn.tobytes(), f"step {t}: {name} differs"
+        done = env.step(rng.uniform(low, high))[2]
+        if done or t % 8 == 7:
+            env.reset()
+    env.close()

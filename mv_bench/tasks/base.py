@@ -78,7 +78,13 @@ class NonFiniteActionError(ValueError):
 
 
 class MVArena(Arena):
-    """A plain room built for fast CPU rendering (see ``assets/arena.xml``)."""
+    """A plain room built for fast CPU rendering (see ``assets/arena.xml``).
+
+    robosuite's ``Arena`` adds two mocap bodies for its mjgui teleoperation device, each a
+    translucent box and sphere in geom group ``MJGUI_MARKER_GROUP``, parked at z = -1 m
+    under the floor; nothing else of a task's scene is in that group."""
+
+    MJGUI_MARKER_GROUP = 2
 
     def __init__(self):
         super().__init__(os.path.join(ASSETS, "arena.xml"))
@@ -293,8 +299,13 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         if not self.deterministic_reset:
             self._randomize_episode()
         if self.has_offscreen_renderer:
-            # Policy images show the scene only: no debug sites (robosuite's grip-site markers).
-            self.sim._render_context_offscreen.vopt.sitegroup[:] = 0
+            # Policy images show the scene only: no debug sites (robosuite's grip-site
+            # markers). The mjgui markers never show either (the floor hides them), but
+            # llvmpipe would still transform and rasterise them, about a fifth of the base
+            # camera's render; leaving them out keeps every image byte for byte.
+            vopt = self.sim._render_context_offscreen.vopt
+            vopt.sitegroup[:] = 0
+            vopt.geomgroup[MVArena.MJGUI_MARKER_GROUP] = 0
         self.sim.forward()
         self.on_state_restored()
 
