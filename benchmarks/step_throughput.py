@@ -84,7 +84,7 @@ class Stepper:
             mujoco.mj_step(m, scratch, nstep=substeps)
             physics_s.append(_clocks() - start)
             start = _clocks()
-            env._render_basecam_raw(width, height, depth=True)
+            env._render_basecam_raw(width, height)
             render_s.append(_clocks() - start)
             if done:
                 start = _clocks()

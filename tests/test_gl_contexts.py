@@ -5,6 +5,7 @@ import gc
 import weakref
 
 import numpy as np
+from mujoco.egl import egl_ext as EGL
 
 from mv_bench.tasks import make_env
 
@@ -17,6 +18,28 @@ def _images(env):
 def _robosuite_render(env):
     """robosuite's own render path, which renders in whatever GL context is current."""
     return env.sim.render(camera_name=env.robots[0].camera_name, width=64, height=48, depth=True)
+
+
+def _current_context():
+    current = EGL.eglGetCurrentContext()
+    return current.address if current else None
+
+
+def _own_context(env):
+    return env.sim._render_context_offscreen.gl_ctx._context.address
+
+
+def test_envs_rendered_in_turns_each_render_in_their_own_context():
+    first, second = make_env("lift", view="fixed", seed=0), make_env("door", view="fixed", seed=0)
+    first.reset(), second.reset()
+    alone = {}
+    for env in (first, second):
+        alone[id(env)] = _images(env)
+        assert _current_context() == _own_context(env)
+    for env in (first, second, second, first, second):
+        assert _images(env) == alone[id(env)]
+        assert _current_context() == _own_context(env)
+    first.close(), second.close()
 
 
 def test_closing_an_env_leaves_the_last_rendered_envs_images_alone():

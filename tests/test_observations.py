@@ -2,8 +2,8 @@
 proprioceptive sensors return what robosuite's own sensors return (value, dtype, shape),
 and MVEnv's one-pass ``_get_observations`` builds the same dict, cache and observable
 state as robosuite's ``_get_observations(force_update=True)``, corrupters, filters and
-delayers included; and the base camera's render, which leaves robosuite's mjgui markers
-out, gives the images it would give with them drawn."""
+delayers included; and the base camera's render makes robosuite's ``MjSim.render`` calls
+and gives its bytes, and leaves robosuite's mjgui markers out with no pixel changed."""
 from __future__ import annotations
 
 import numpy as np
@@ -108,5 +108,26 @@ def test_base_camera_images_are_those_with_robosuites_mjgui_markers_drawn(task):
             assert hidden.tobytes() == drawn.tobytes(), f"step {t}: {name} differs"
         done = env.step(rng.uniform(low, high))[2]
         if done or t % 8 == 7:
+            env.reset()
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["door", "pick_and_insert"])
+def test_base_camera_render_is_robosuites(task):
+    """``_render_basecam_raw`` makes MuJoCo's calls itself for an RGB-D image in the
+    offscreen buffer: the bytes of robosuite's ``MjSim.render`` of the same camera, over
+    random steps and resets; a larger image goes through robosuite's path."""
+    env = make_env(task, view="multiview", seed=3)
+    env.reset()
+    rng = np.random.default_rng(1)
+    low, high = env.action_spec
+    name = env.robots[0].camera_name
+    for t in range(20):
+        for width, height in ((64, 48), (32, 24), (128, 96)):
+            ours = env._render_basecam_raw(width, height)
+            stock = env.sim.render(camera_name=name, width=width, height=height, depth=True)
+            for a, b in zip(ours, stock):
+                assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), (t, width)
+        if env.step(rng.uniform(low, high))[2] or t % 7 == 6:
             env.reset()
     env.close()

@@ -45,6 +45,7 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
 from robosuite.models.grippers import GripperModel
 from robosuite.models.tasks import ManipulationTask
+from robosuite.utils import binding_utils
 from robosuite.utils.observables import NO_CORRUPTION, NO_DELAY, NO_FILTER, Observable, sensor
 from robosuite.utils.transform_utils import convert_quat, mat2quat
 
@@ -52,7 +53,7 @@ from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, check_yaw_set, sample_base_pose,
                                        sample_base_pose_from_yaws)
-from mv_bench.tasks import registry
+from mv_bench.tasks import gl_contexts, registry
 from mv_bench.tasks.arm_ik import solve_arm_qpos
 from mv_bench.tasks.contacts import ContactIndex
 from mv_bench.tasks.fast_step import FusedStepMixin
@@ -465,19 +466,36 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         # the robot's index array for its gripper_qpos sensor (a fancy index: a new array)
         return self.sim.data._data.qpos[self.robots[0]._obs_index["gripper_qpos"]]
 
-    def _render_basecam_raw(self, width, height, **flags):
-        """``sim.render`` of the base camera in this env's GL context, with the poses up to
-        date (``flags``: ``depth=True`` or ``segmentation=True``); rows bottom first."""
+    def _render_basecam_raw(self, width, height, segmentation=False):
+        """The base camera's render in this env's GL context, with the poses up to date:
+        (rgb uint8 (H, W, 3), z-buffer float32 (H, W)), or with ``segmentation`` robosuite's
+        (H, W, 2) object types and ids; rows bottom first."""
+        context = self.sim._render_context_offscreen
         # robosuite makes an env's GL context current only when creating it: with several
         # envs in one process, render in the right one.
-        self.sim._render_context_offscreen.gl_ctx.make_current()
+        gl_contexts.make_current(context.gl_ctx)
         # After mj_step the poses in mjData still belong to the state before the step;
         # bring them up to date (positions only: no effect on the dynamics), so that an
         # image is a function of the simulator state and a restored state renders the same.
         model, data = self.sim.model._model, self.sim.data._data
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
-        return self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height, **flags)
+        camera_id = self.sim.model.camera_name2id(self.robots[0].camera_name)
+        if segmentation or width > context.con.offWidth or height > context.con.offHeight:
+            # robosuite decodes segmentation and grows the offscreen buffer
+            return self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height,
+                                   depth=not segmentation, segmentation=segmentation)
+        # robosuite's MjSim.render of an RGB-D image: the same MuJoCo calls with the same
+        # arguments, without its Python layers
+        context.cam.type, context.cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, camera_id
+        viewport = mujoco.MjrRect(0, 0, width, height)
+        rgb, zbuffer = np.empty((height, width, 3), dtype=np.uint8), np.empty((height, width), dtype=np.float32)
+        with binding_utils._MjSim_render_lock:
+            mujoco.mjv_updateScene(model, data, context.vopt, context.pert, context.cam, mujoco.mjtCatBit.mjCAT_ALL,
+                                   context.scn)
+            mujoco.mjr_render(viewport, context.scn, context.con)
+            mujoco.mjr_readPixels(rgb, zbuffer, viewport, context.con)
+        return rgb, zbuffer
 
     def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
         """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
@@ -487,7 +505,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         """The base camera's rgb uint8 (H, W, 3), metric depth float32 (H, W) in metres and
         normalised depth float32 (H, W, 1) (``normalize_depth`` of the metric one), row 0
         at the top, from one render."""
-        rgb, zbuf = self._render_basecam_raw(width, height, depth=True)
+        rgb, zbuf = self._render_basecam_raw(width, height)
         extent = self.sim.model.stat.extent
         znear, zfar = self.sim.model.vis.map.znear * extent, self.sim.model.vis.map.zfar * extent
         metric, normalised = cam.depth_images_from_zbuffer(zbuf, znear, zfar, self.depth_near, self.depth_far)

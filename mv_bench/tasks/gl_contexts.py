@@ -13,9 +13,13 @@ default), it makes its own context current first and afterwards makes current ag
 context that was current before, so an env that relies on its context staying current
 (robosuite's own render path does) is not left without one. Under other GL backends
 robosuite's destructor is kept as it is.
+
+:func:`make_current` makes a render context current unless it already is (robosuite makes
+an env's context current only when creating it).
 """
 from __future__ import annotations
 
+import ctypes
 import sys
 
 from robosuite.utils import binding_utils
@@ -25,6 +29,8 @@ _WRAPPED = "_mv_bench_frees_in_own_context"
 
 #: robosuite's EGL context module; loaded (by robosuite) only when it renders with EGL
 _EGL_CONTEXT_MODULE = "robosuite.renderers.context.egl_context"
+#: libEGL's ``eglGetCurrentContext``, called directly (PyOpenGL's wrapper costs more than the call)
+_egl_get_current_context = None
 
 
 def _freeing_in_own_context(robosuite_del):
@@ -55,3 +61,18 @@ def install() -> None:
     cls = binding_utils.MjRenderContext
     if not getattr(cls.__del__, _WRAPPED, False):
         cls.__del__ = _freeing_in_own_context(cls.__del__)
+
+
+def make_current(gl_ctx) -> None:
+    """Make robosuite's GL context ``gl_ctx`` current in this thread; under EGL, only if it
+    is not already."""
+    global _egl_get_current_context
+    egl_context = sys.modules.get(_EGL_CONTEXT_MODULE)
+    if egl_context is not None and isinstance(gl_ctx, egl_context.EGLGLContext):
+        if _egl_get_current_context is None:
+            function = ctypes.CDLL("libEGL.so.1").eglGetCurrentContext
+            function.restype, function.argtypes = ctypes.c_void_p, []
+            _egl_get_current_context = function
+        if _egl_get_current_context() == gl_ctx._context.address:
+            return
+    gl_ctx.make_current()
