@@ -2,6 +2,8 @@
 hard reset rebuilding its sim) leaves every other env's images as they were, and the GL
 context that was current stays current (``mv_bench.tasks.gl_contexts``)."""
 import gc
+import sys
+import threading
 import weakref
 
 import numpy as np
@@ -67,3 +69,20 @@ def test_a_garbage_collected_render_context_leaves_the_current_envs_images_alone
     assert _images(other) == other_images
     assert _images(rebuilt) == rebuilt_images
     other.close(), rebuilt.close()
+
+
+def test_closing_an_env_in_another_thread_raises_nothing(monkeypatch):
+    """EGL will not make a context current in a thread while it is current in another:
+    the destructor then frees as robosuite does, and raises nothing."""
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    closed, other = make_env("lift", view="fixed", seed=0), make_env("door", view="fixed", seed=0)
+    closed.reset(), other.reset()
+    before = _images(other)
+    _images(closed)  # current in this thread
+    thread = threading.Thread(target=closed.close)
+    thread.start(), thread.join()
+    gc.collect()
+    assert not unraisable, [str(u.exc_value) for u in unraisable]
+    assert _images(other) == before
+    other.close()

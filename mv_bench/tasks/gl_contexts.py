@@ -44,7 +44,11 @@ def _freeing_in_own_context(robosuite_del):
         EGL = egl_context.EGL
         previous = EGL.eglGetCurrentContext()
         restore = bool(previous) and previous.address != own.address
-        gl_ctx.make_current()
+        try:
+            gl_ctx.make_current()
+        except Exception:  # EGL refuses (current in another thread): robosuite's way, as before
+            robosuite_del(self)
+            return
         try:
             robosuite_del(self)  # frees MuJoCo's objects, then destroys the context
         finally:
