@@ -493,8 +493,8 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         with binding_utils._MjSim_render_lock:
             mujoco.mjv_updateScene(model, data, context.vopt, context.pert, context.cam, mujoco.mjtCatBit.mjCAT_ALL,
                                    context.scn)
-            mujoco.mjr_render(viewport, context.scn, context.con)
-            mujoco.mjr_readPixels(rgb, zbuffer, viewport, context.con)
+            mujoco.mjr_render(viewport=viewport, scn=context.scn, con=context.con)
+            mujoco.mjr_readPixels(rgb=rgb, depth=zbuffer, viewport=viewport, con=context.con)
         return rgb, zbuffer
 
     def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
