@@ -480,14 +480,14 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         model, data = self.sim.model._model, self.sim.data._data
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
-        camera_id = self.sim.model.camera_name2id(self.robots[0].camera_name)
         if segmentation or width > context.con.offWidth or height > context.con.offHeight:
             # robosuite decodes segmentation and grows the offscreen buffer
             return self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height,
                                    depth=not segmentation, segmentation=segmentation)
         # robosuite's MjSim.render of an RGB-D image: the same MuJoCo calls with the same
         # arguments, without its Python layers
-        context.cam.type, context.cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, camera_id
+        context.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        context.cam.fixedcamid = self.sim.model.camera_name2id(self.robots[0].camera_name)
         viewport = mujoco.MjrRect(0, 0, width, height)
         rgb, zbuffer = np.empty((height, width, 3), dtype=np.uint8), np.empty((height, width), dtype=np.float32)
         with binding_utils._MjSim_render_lock:

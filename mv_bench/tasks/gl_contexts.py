@@ -33,14 +33,22 @@ _EGL_CONTEXT_MODULE = "robosuite.renderers.context.egl_context"
 _egl_get_current_context = None
 
 
+def _egl_module(gl_ctx):
+    """robosuite's EGL context module if ``gl_ctx`` is one of its live EGL contexts, else None."""
+    egl_context = sys.modules.get(_EGL_CONTEXT_MODULE)
+    if egl_context is None or not isinstance(gl_ctx, egl_context.EGLGLContext) or not gl_ctx._context:
+        return None
+    return egl_context
+
+
 def _freeing_in_own_context(robosuite_del):
     def __del__(self):
-        egl_context = sys.modules.get(_EGL_CONTEXT_MODULE)
         gl_ctx = getattr(self, "gl_ctx", None)
-        own = getattr(gl_ctx, "_context", None)
-        if egl_context is None or not isinstance(gl_ctx, egl_context.EGLGLContext) or not own:
+        egl_context = _egl_module(gl_ctx)
+        if egl_context is None:
             robosuite_del(self)
             return
+        own = gl_ctx._context
         EGL = egl_context.EGL
         previous = EGL.eglGetCurrentContext()
         restore = bool(previous) and previous.address != own.address
@@ -71,8 +79,7 @@ def make_current(gl_ctx) -> None:
     """Make robosuite's GL context ``gl_ctx`` current in this thread; under EGL, only if it
     is not already."""
     global _egl_get_current_context
-    egl_context = sys.modules.get(_EGL_CONTEXT_MODULE)
-    if egl_context is not None and isinstance(gl_ctx, egl_context.EGLGLContext):
+    if _egl_module(gl_ctx) is not None:
         if _egl_get_current_context is None:
             function = ctypes.CDLL("libEGL.so.1").eglGetCurrentContext
             function.restype, function.argtypes = ctypes.c_void_p, []
