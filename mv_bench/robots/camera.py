@@ -149,6 +149,12 @@ def _check_near_far(near, far, what):
         raise ValueError(f"need finite 0 <= {what[0]} < {what[1]}, got {near!r}, {far!r}")
 
 
+def _check_clip_planes(znear, zfar):
+    """The renderer's near and far clipping distances (metres): finite, 0 < znear < zfar."""
+    if not (np.isfinite(znear) and np.isfinite(zfar) and 0.0 < znear < zfar):
+        raise ValueError(f"need finite 0 < znear < zfar, got {znear!r}, {zfar!r}")
+
+
 def normalize_depth(z, near, far):
     """Map metric depth to [0, 1]: ``clip((z - near) / (far - near), 0, 1)``.
 
@@ -198,8 +204,7 @@ def zbuffer_to_metric(zbuf, znear, zfar):
     Returns:
         ``np.ndarray`` float64 depth along the optical axis, metres.
     """
-    if not (np.isfinite(znear) and np.isfinite(zfar) and 0.0 < znear < zfar):
-        raise ValueError(f"need finite 0 < znear < zfar, got {znear!r}, {zfar!r}")
+    _check_clip_planes(znear, zfar)
     zbuf = np.asarray(zbuf, dtype=float)
     return znear / (1.0 - zbuf * (1.0 - znear / zfar))
 
@@ -221,8 +226,7 @@ def depth_images_from_zbuffer(zbuf, znear, zfar, near, far):
         ``normalize_depth(metric, near, far)[..., None]``: the same IEEE operations on
         the same values, element by element (tests/test_camera.py compares them).
     """
-    if not (np.isfinite(znear) and np.isfinite(zfar) and 0.0 < znear < zfar):
-        raise ValueError(f"need finite 0 < znear < zfar, got {znear!r}, {zfar!r}")
+    _check_clip_planes(znear, zfar)
     _check_near_far(near, far, ("near", "far"))
     zbuf = np.asarray(zbuf)
     if zbuf.ndim != 2:
