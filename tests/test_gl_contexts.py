@@ -2,6 +2,7 @@
 hard reset rebuilding its sim) leaves every other env's images as they were, and the GL
 context that was current stays current (``mv_bench.tasks.gl_contexts``)."""
 import gc
+import subprocess
 import sys
 import threading
 import weakref
@@ -86,3 +87,25 @@ def test_closing_an_env_in_another_thread_raises_nothing(monkeypatch):
     assert not unraisable, [str(u.exc_value) for u in unraisable]
     assert _images(other) == before
     other.close()
+
+
+_ALIVE_AT_EXIT = """
+import numpy as np
+from mv_bench.tasks import make_env
+env = make_env("door", view="fixed", seed=0)
+env.reset(seed=1)
+env.step(np.zeros(env.action_dim))
+context = env.sim._render_context_offscreen  # still referenced when the interpreter exits
+{close}
+"""
+
+
+def test_a_render_context_alive_at_interpreter_exit_is_freed_without_an_error():
+    """At exit the interpreter may clear this package's module globals before it collects a
+    render context still referenced from ``__main__``: the destructor then frees as
+    robosuite does, and prints nothing."""
+    for close in ("env.close()", ""):
+        proc = subprocess.run([sys.executable, "-c", _ALIVE_AT_EXIT.format(close=close)], capture_output=True,
+                              text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-2000:]

@@ -11,7 +11,9 @@ framebuffer or meshes, silently: wrong images, and much faster ones.
 :func:`install` wraps the destructor so that, under EGL (what mv_bench renders with by
 default), it makes its own context current first and afterwards makes current again the
 context that was current before, so an env that relies on its context staying current
-(robosuite's own render path does) is not left without one. Under other GL backends
+(robosuite's own render path does) is not left without one. Where it cannot (EGL refuses
+because the context is current in another thread, or the interpreter is exiting and has
+already cleared this module), it frees as robosuite does. Under other GL backends
 robosuite's destructor is kept as it is.
 
 :func:`make_current` makes a render context current unless it already is (robosuite makes
@@ -41,18 +43,20 @@ def _egl_module(gl_ctx):
     return egl_context
 
 
-def _freeing_in_own_context(robosuite_del):
+def _freeing_in_own_context(robosuite_del, egl_module=_egl_module):
     def __del__(self):
         gl_ctx = getattr(self, "gl_ctx", None)
-        egl_context = _egl_module(gl_ctx)
+        try:
+            egl_context = egl_module(gl_ctx)
+        except Exception:  # at interpreter exit this module's globals may already be gone
+            egl_context = None
         if egl_context is None:
             robosuite_del(self)
             return
-        own = gl_ctx._context
         EGL = egl_context.EGL
-        previous = EGL.eglGetCurrentContext()
-        restore = bool(previous) and previous.address != own.address
         try:
+            previous = EGL.eglGetCurrentContext()
+            restore = bool(previous) and previous.address != gl_ctx._context.address
             gl_ctx.make_current()
         except Exception:  # EGL refuses (current in another thread): robosuite's way, as before
             robosuite_del(self)
