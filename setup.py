@@ -31,7 +31,6 @@ setup(
             "tasks/assets/*.xml",
         ]
     },
-    include_package_data=True,
     install_requires=PINNED + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
         "test": ["pytest"],
