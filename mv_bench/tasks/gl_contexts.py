@@ -43,12 +43,12 @@ def _egl_module(gl_ctx):
     return egl_context
 
 
-def _freeing_in_own_context(robosuite_del, egl_module=_egl_module):
+def _freeing_in_own_context(robosuite_del):
     def __del__(self):
         gl_ctx = getattr(self, "gl_ctx", None)
         try:
-            egl_context = egl_module(gl_ctx)
-        except Exception:  # at interpreter exit this module's globals may already be gone
+            egl_context = _egl_module(gl_ctx)
+        except Exception:  # at interpreter exit this module's globals may already be None
             egl_context = None
         if egl_context is None:
             robosuite_del(self)
