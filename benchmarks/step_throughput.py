@@ -15,10 +15,18 @@ evaluates them at the last substep only, so it does a little less than this) and
 camera's render and readback alone (``_render_basecam_raw``: poses, scene update, render,
 one RGB-D readback). The floor is their sum; our step is reported as a multiple of it.
 
+Two loops of ours. The ratio to stock compares like with like: both envs stepping in a
+plain loop (``Stepper.rate``), as the baseline always is (and as our side was measured
+until the floor was added). The floor multiple compares our step with its floor on the
+same states, so it comes from a second loop, in which each step is followed by the
+floor's two timings (``Stepper.rate_and_floor``). That work evicts the step's code and
+data from the caches, so a step there is slower than in the plain loop; the ratio of
+that loop's rate to stock is printed too ("beside the floor").
+
 Prints two lines per task, one per clock (wall time; this process's CPU time, all threads,
-which load from other processes barely changes): its rate, the baseline's in the same
-rounds, the median ratio, then the floor's parts (median ms per control step) and our
-step as a multiple of the floor.
+which load from other processes barely changes): our rate in the plain loop, the
+baseline's in the same rounds, the median ratio (and the ratio beside the floor), then the
+floor's parts (median ms per control step) and our step as a multiple of the floor.
 Targets: ratio >= 25, floor multiple <= 1.5.
 """
 import argparse
@@ -109,10 +117,11 @@ def main():
     parser.add_argument("--tasks", nargs="*", default=sorted(TASKS), help="mv_bench tasks to measure")
     args = parser.parse_args()
 
-    # The baseline and each task are measured in alternating rounds, and the ratio is the
-    # median of the per-round ratios, so that load from other processes on a shared
-    # machine affects both sides of each ratio alike; the floor's parts are timed step by
-    # step alongside ours, for the same reason.
+    # The baseline and each task are measured in alternating rounds (the baseline's plain
+    # loop, ours, then ours beside the floor), and each figure is the median of the
+    # per-round figures, so that load from other processes on a shared machine affects
+    # both sides of each ratio alike; the floor's parts are timed step by step alongside
+    # ours, for the same reason.
     baseline = Stepper(stock_door())
     base_steps = max(args.steps // 10, 5)
     for task in args.tasks:
@@ -121,16 +130,20 @@ def main():
         rounds = []
         for _ in range(args.rounds):
             base = baseline.rate(base_steps)
-            rounds.append(np.vstack([base, ours.rate_and_floor(args.steps // args.rounds)]))
+            plain = ours.rate(args.steps // args.rounds)
+            rounds.append(np.vstack([base, plain, ours.rate_and_floor(args.steps // args.rounds)]))
         ours.env.close()
-        rounds = np.array(rounds)  # (round, [base rate, rate, step, physics, render], clock)
-        base_rate, rate, step_s, physics_s, render_s = np.median(rounds, axis=0)
+        # (round, [base rate, rate, rate beside the floor, step, physics, render], clock)
+        rounds = np.array(rounds)
+        base_rate, rate, _, step_s, physics_s, render_s = np.median(rounds, axis=0)
         ratio = np.median(rounds[:, 1] / rounds[:, 0], axis=0)
-        multiple = np.median(rounds[:, 2] / (rounds[:, 3] + rounds[:, 4]), axis=0)
+        ratio_beside = np.median(rounds[:, 2] / rounds[:, 0], axis=0)
+        multiple = np.median(rounds[:, 3] / (rounds[:, 4] + rounds[:, 5]), axis=0)
         for c, clock in enumerate(CLOCKS):
             print(f"{task:16s} {clock:4s} multiview {rate[c]:7.1f} steps/s | robosuite Door/Panda RGB-D "
-                  f"{base_rate[c]:5.1f} steps/s | ratio {ratio[c]:5.1f}x | floor: physics {1e3 * physics_s[c]:5.2f} "
-                  f"+ render {1e3 * render_s[c]:5.2f} = {1e3 * (physics_s[c] + render_s[c]):5.2f} ms, "
+                  f"{base_rate[c]:5.1f} steps/s | ratio {ratio[c]:5.1f}x ({ratio_beside[c]:4.1f}x beside the floor) "
+                  f"| floor: physics {1e3 * physics_s[c]:5.2f} + render {1e3 * render_s[c]:5.2f} "
+                  f"= {1e3 * (physics_s[c] + render_s[c]):5.2f} ms, "
                   f"step {1e3 * step_s[c]:5.2f} ms = {multiple[c]:4.2f}x floor", flush=True)
     baseline.env.close()
 

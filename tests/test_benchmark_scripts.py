@@ -28,4 +28,5 @@ def test_step_throughput_prints_the_ratio_and_the_floor_multiple():
     lines = [line for line in out.splitlines() if line.startswith("lift")]
     assert len(lines) == 2, out  # one line per clock
     for line in lines:
-        assert re.search(r"ratio +[0-9.]+x", line) and re.search(r"= [0-9.]+x floor", line), line
+        assert re.search(r"ratio +[0-9.]+x \( *[0-9.]+x beside the floor\)", line), line
+        assert re.search(r"= [0-9.]+x floor", line), line
