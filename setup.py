@@ -29,8 +29,12 @@ setup(
             "robots/assets/*.json",
             "robots/assets/meshes/*.stl",
             "tasks/assets/*.xml",
+            # the paper's first layer (MIT, STARS Laboratory 2021; see NOTICE) and its licence
+            "training/assets/*.npy",
+            "training/assets/*.txt",
         ]
     },
+    license_files=["NOTICE", "mv_bench/training/assets/LICENSE-manipulator-learning.txt"],
     install_requires=PINNED + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
         "test": ["pytest"],

@@ -5,6 +5,7 @@ The training data is written here: 10 short MVDoor (multiview) episodes of a scr
 reach whose action is a function of the end-effector position, so a policy can learn
 it and the loss has somewhere to go.
 """
+import hashlib
 import json
 import os
 import shutil
@@ -28,6 +29,7 @@ from torch.func import vmap  # noqa: E402
 
 from mv_bench.training import encoder as E  # noqa: E402
 from mv_bench.training import ensemble as ENS  # noqa: E402
+from mv_bench.training import first_layer as FL  # noqa: E402
 from mv_bench.training import config as C  # noqa: E402
 from mv_bench.training import data as D  # noqa: E402
 from mv_bench.training import loop as L  # noqa: E402
@@ -38,8 +40,9 @@ from mv_bench.training.policy import (  # noqa: E402
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(REPO_ROOT, "configs", "bc_quick.json")
 PAPER = os.path.join(REPO_ROOT, "configs", "bc_paper.json")
-# the paper's first layer (see ../shared/weights/README.md); the package itself never needs it
-CONV1_NPY = os.path.normpath(os.path.join(REPO_ROOT, "..", "shared", "weights", "resnet_conv1_caffe.npy"))
+# the shared copy of the paper's first layer, where there is one (../shared/weights/README.md);
+# the package ships its own (mv_bench.training.first_layer.PAPER_CONV1) and never reads this
+SHARED_CONV1 = os.path.normpath(os.path.join(REPO_ROOT, "..", "shared", "weights", "resnet_conv1_caffe.npy"))
 DEMOS, STEPS = 10, 20
 SHAPES = OrderedDict([("basecam_depth", [1, 48, 64]), ("basecam_image", [3, 48, 64]),
                       ("robot0_base_to_eef_pos", [3]), ("robot0_base_to_eef_quat", [4]),
@@ -60,9 +63,8 @@ def door_dataset(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def conv1_npy():
-    if not os.path.exists(CONV1_NPY):
-        pytest.skip(f"{CONV1_NPY} (the paper's first layer) is not here")
-    return CONV1_NPY
+    """The paper's first layer as a plain .npy file: the package's copy."""
+    return FL.PAPER_CONV1
 
 
 @pytest.fixture(scope="module")
@@ -168,11 +170,53 @@ def test_pretrained_init_applies_the_scalings(tmp_path, conv1_npy):
     # bad sources: one-line errors; a checkpoint load does not read the source
     np.save(tmp_path / "bad.npy", weights[:, :2])
     for bad in (str(tmp_path / "bad.npy"), str(tmp_path / "missing.npy"), str(tmp_path / "conv1.txt")):
-        with pytest.raises(E.InitSourceError) as err:
+        with pytest.raises(FL.InitSourceError) as err:
             E.MVPaperConv(4, init=bad)
         assert "\n" not in str(err.value)
     with E.skip_pretrained_init():
         E.MVPaperConv(4, init=str(tmp_path / "missing.npy"))
+
+
+def test_the_paper_config_initialises_from_the_shipped_first_layer(door_dataset, tmp_path):
+    # the package's copy, checked by its digest (and the same bytes as the shared copy, where there is one)
+    assert hashlib.sha256(open(FL.PAPER_CONV1, "rb").read()).hexdigest() == FL.PAPER_CONV1_SHA256
+    if os.path.exists(SHARED_CONV1):
+        assert open(SHARED_CONV1, "rb").read() == open(FL.PAPER_CONV1, "rb").read()
+    # bc_paper names it by name, not by a path outside the package
+    config = C.load_config(PAPER, 1)
+    backbone = dict(config.observation.encoder.rgb.core_kwargs.backbone_kwargs)
+    assert backbone["init"] == "paper"
+    weights = np.load(FL.PAPER_CONV1)
+    rgbd = E.MVPaperConv(4, **backbone).conv1.weight.detach().numpy()
+    np.testing.assert_array_equal(rgbd[:, :3], (weights * np.float32(0.75)))
+    np.testing.assert_array_equal(rgbd[:, 3], (weights[:, 0] * np.float32(0.25)))
+    # and it trains (one epoch here) with nothing but the package
+    short = tmp_path / "bc_paper_1epoch.json"
+    with open(PAPER) as f:
+        spec = json.load(f)
+    spec["train"]["num_epochs"] = 1
+    short.write_text(json.dumps(spec))
+    out = str(tmp_path / "paper")
+    assert T.main(["--config", str(short), "--dataset", door_dataset, "--demos", str(DEMOS), "--ensemble", "1",
+                   "--seed", "0", "--output", out, "--device", "cpu"]) == 0
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["observation"]["encoder"]["rgb"]["core_kwargs"]["backbone_kwargs"]["init"] == "paper"
+
+
+def test_a_damaged_shipped_layer_or_uncached_torchvision_weights_are_one_line_errors(tmp_path, monkeypatch):
+    damaged = tmp_path / "conv1.npy"
+    weights = np.load(FL.PAPER_CONV1)
+    weights[0, 0, 0, 0] += 1
+    np.save(damaged, weights)
+    monkeypatch.setattr(FL, "PAPER_CONV1", str(damaged))
+    with pytest.raises(FL.InitSourceError, match="not the paper's") as err:
+        FL.load_conv1("paper")
+    assert "\n" not in str(err.value)
+    # torchvision's weights only from torch's cache: an empty hub folder means no download, a clear error
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    with pytest.raises(FL.InitSourceError, match="does not download at run time") as err:
+        FL.load_conv1("torchvision:resnet18")
+    assert "\n" not in str(err.value) and "init 'paper'" in str(err.value)
 
 
 def test_ensemble_conv_vmap_rule_matches_per_member_convolutions():

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import os
 
+from mv_bench.training.first_layer import INIT_SOURCES
+
 #: epochs without a member improving before training stops
 DEFAULT_PATIENCE = 30
 
@@ -94,7 +96,7 @@ def load_config(path: str, members: int, init: str | None = None, batching: str 
     for enc in ext.get("observation", {}).get("encoder", {}).values():
         bk = ((enc or {}).get("core_kwargs") or {}).get("backbone_kwargs") or {}
         source = bk.get("init")
-        if isinstance(source, str) and source not in ("orthogonal",) and not source.startswith("torchvision"):
+        if isinstance(source, str) and source not in INIT_SOURCES and not source.startswith("torchvision:"):
             bk["init"] = os.path.abspath(os.path.expanduser(source))
     algo_name = "bc_ensemble" if members > 1 else "bc"
     config = config_factory(algo_name)

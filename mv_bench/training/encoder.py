@@ -36,21 +36,8 @@ key. Encoders without our core are untouched.
 The alternative (two networks, robomimic's default) is ``fuse_key: null`` on both the
 ``rgb`` and the ``depth`` cores.
 
-First-layer initialisation (``backbone_kwargs.init``, recorded in the run's config):
-
-* ``"torchvision"`` (or ``"torchvision:resnet50"`` etc., default resnet18): ``conv1`` of
-  torchvision's ImageNet ResNet. torchvision ships weights only by download, so this
-  needs internet the first time (then torch's cache). These weights were trained on
-  mean/std-normalised images; the paper feeds [0, 1] RGB unnormalised.
-* a path to a ``.npy`` array or a ``.pth``/``.pt`` file (a tensor, or a state dict with
-  ``conv1.weight`` or ``weight``) of shape (64, 3, 7, 7), layout (out, in, kh, kw), input
-  channels in RGB order. The paper's own layer (ResNet-101, Caffe) is such a file.
-* ``"orthogonal"``: no pretrained weights; random orthogonal like every other layer.
-
-With pretrained weights the RGB input weights are scaled by ``rgb_scale`` (0.75) and the
-depth channel gets the R-channel weights times ``depth_scale`` (0.25); a 1-channel
-(depth-only) backbone gets the R weights times ``depth_scale``. All other weights are
-random orthogonal, biases zero.
+First-layer initialisation (``backbone_kwargs.init``, recorded in the run's config): the
+sources and the paper's scalings are :mod:`mv_bench.training.first_layer`.
 
 The convolutions run through :class:`EnsembleConvReLU`, whose ``torch.func.vmap`` rule
 makes the members of a batched ensemble (:mod:`mv_bench.training.ensemble`) one grouped
@@ -69,7 +56,6 @@ where neither is available.
 from __future__ import annotations
 
 import contextlib
-import os
 from typing import NamedTuple
 
 import numpy as np
@@ -82,18 +68,11 @@ import robomimic.models.obs_core as ObsCore
 import robomimic.models.obs_nets as ObsNets
 import robomimic.utils.tensor_utils as TensorUtils
 
-#: the first-layer init sources that are not a file path
-INIT_SOURCES = ("torchvision", "orthogonal")
-#: the shape a pretrained first layer must have
-CONV1_SHAPE = (64, 3, 7, 7)
+from mv_bench.training.first_layer import first_layer_from_pretrained, load_conv1
 
 
 class EncoderConfigError(ValueError):
     """An encoder configuration that cannot be built (message is one line)."""
-
-
-class InitSourceError(EncoderConfigError):
-    """A first-layer init source that cannot be used (message is one line)."""
 
 
 _skip_pretrained = 0
@@ -109,53 +88,6 @@ def skip_pretrained_init():
         yield
     finally:
         _skip_pretrained -= 1
-
-
-def load_conv1(source: str) -> np.ndarray:
-    """The (64, 3, 7, 7) float32 first-layer weights of ``source`` (see module docstring)."""
-    if source == "torchvision" or source.startswith("torchvision:"):
-        arch = source.partition(":")[2] or "resnet18"
-        import torchvision
-
-        try:
-            model = torchvision.models.get_model(arch, weights="DEFAULT")
-        except Exception as err:  # no internet, unknown architecture, ...
-            raise InitSourceError(f"cannot get torchvision {arch} ImageNet weights ({type(err).__name__}: "
-                                  f"{str(err).splitlines()[0] if str(err) else ''}); use a local .npy/.pth "
-                                  "file or 'orthogonal'") from None
-        weights = model.conv1.weight.detach().numpy()
-    else:
-        path = os.path.expanduser(source)
-        if not os.path.isfile(path):
-            raise InitSourceError(f"first-layer init {source!r} is neither one of {INIT_SOURCES} nor an existing file")
-        if path.endswith(".npy"):
-            weights = np.load(path)
-        elif path.endswith((".pth", ".pt")):
-            obj = torch.load(path, map_location="cpu", weights_only=True)
-            if isinstance(obj, dict):
-                obj = next((obj[k] for k in ("conv1.weight", "weight") if k in obj), None)
-                if obj is None:
-                    raise InitSourceError(f"{source}: a state dict needs a 'conv1.weight' or 'weight' entry")
-            weights = torch.as_tensor(obj).numpy()
-        else:
-            raise InitSourceError(f"first-layer init file {source!r} must be .npy, .pth or .pt")
-    weights = np.asarray(weights, dtype=np.float32)
-    if weights.shape != CONV1_SHAPE:
-        raise InitSourceError(f"first-layer weights from {source!r} have shape {weights.shape}, need {CONV1_SHAPE}")
-    return weights
-
-
-def first_layer_from_pretrained(weights: np.ndarray, input_channel: int, rgb_scale=0.75, depth_scale=0.25):
-    """Map (64, 3, 7, 7) RGB weights to ``input_channel`` inputs: 3 -> RGB x rgb_scale,
-    4 -> [RGB x rgb_scale, R x depth_scale], 1 -> R x depth_scale."""
-    rgb, red = weights * rgb_scale, weights[:, :1] * depth_scale
-    if input_channel == 3:
-        return rgb
-    if input_channel == 4:
-        return np.concatenate([rgb, red], axis=1)
-    if input_channel == 1:
-        return red
-    raise InitSourceError(f"a pretrained first layer needs 1, 3 or 4 input channels, got {input_channel}")
 
 
 class EnsembleConvReLU(torch.autograd.Function):

@@ -91,11 +91,12 @@ def build_algo(config, shape_meta, device):
             ens.algo.ensemble.n = 1
         config = ens
     from mv_bench.training.encoder import EncoderConfigError
+    from mv_bench.training.first_layer import InitSourceError
 
     try:
         return algo_factory(config.algo_name, config, obs_key_shapes=shape_meta["all_shapes"],
                             ac_dim=shape_meta["ac_dim"], device=device)
-    except EncoderConfigError as err:
+    except (EncoderConfigError, InitSourceError) as err:
         raise TrainError(str(err)) from None
 
 
