@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from mv_bench import provenance
 from mv_bench.benchmark import records
 from mv_bench.benchmark import backends, runner
 from mv_bench.benchmark.jobs import Paths, train_device
@@ -121,7 +122,7 @@ def fake_record(paths, job):
 def test_plan_skips_finished_jobs_and_redoes_missing_artifacts(tmp_path):
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"])))
     paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
-    todo, finished = plan(jobs, paths, resume=False)
+    todo, finished, _ = plan(jobs, paths, resume=False)
     assert [j.id for j in todo] == [j.id for j in jobs] and not finished
 
     collect, train, evals = jobs[0], jobs[1], jobs[2:]
@@ -130,20 +131,72 @@ def test_plan_skips_finished_jobs_and_redoes_missing_artifacts(tmp_path):
     with pytest.raises(RunError, match="pass --resume"):
         plan(jobs, paths, resume=False)
     # the checkpoint is gone and evaluations still need it: train again; the dataset too
-    todo, finished = plan(jobs, paths, resume=True)
+    todo, finished, _ = plan(jobs, paths, resume=True)
     assert [j.id for j in todo] == [j.id for j in jobs] and not finished
     # with both artifacts there, only the evaluations run
     for artifact in (paths.artifact(collect), paths.artifact(train)):
         os.makedirs(os.path.dirname(artifact), exist_ok=True)
         open(artifact, "w").close()
-    todo, finished = plan(jobs, paths, resume=True)
+    todo, finished, _ = plan(jobs, paths, resume=True)
     assert [j.id for j in todo] == [j.id for j in evals] and finished == {collect.id, train.id}
     # once everything is evaluated, nothing runs, whether or not the artifacts exist
     for job in evals:
         fake_record(paths, job)
     os.remove(paths.artifact(train))
-    todo, finished = plan(jobs, paths, resume=True)
+    todo, finished, _ = plan(jobs, paths, resume=True)
     assert todo == [] and finished == {j.id for j in jobs}
+
+
+def test_plan_counts_records_of_other_code_as_stale_and_reruns_them_when_asked(tmp_path):
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"])))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    collect, train, evals = jobs[0], jobs[1], jobs[2:]
+    for job in jobs:
+        fake_record(paths, job)
+    for artifact in (paths.artifact(collect), paths.artifact(train)):
+        os.makedirs(os.path.dirname(artifact), exist_ok=True)
+        open(artifact, "w").close()
+    todo, finished, stale = plan(jobs, paths, resume=True)
+    assert todo == [] and not stale  # all made by this code
+    # the training record from other code: it and the evaluations that read its policy are stale
+    old = records.read_record(paths.record(train))
+    old.update(code_fingerprint="0123456789abcdef", git_commit="f" * 40)
+    records.write_record(paths.record(train), old)
+    with pytest.raises(RunError) as refused:
+        plan(jobs, paths, resume=True)
+    message = str(refused.value)
+    assert f"{1 + len(evals)} records in " in message and "are stale" in message and "0123456789abcdef" in message
+    assert "ffffffffffff" in message and "--rerun-stale" in message and "\n" not in message
+    todo, finished, stale = plan(jobs, paths, resume=True, rerun_stale=True)
+    assert [j.id for j in todo] == [train.id] + [j.id for j in evals] and finished == {collect.id}
+    assert set(stale) == {train.id} | {j.id for j in evals}
+    # a record from before fingerprints is stale too, identified by its commit
+    del old["code_fingerprint"]
+    records.write_record(paths.record(train), old)
+    with pytest.raises(RunError, match="commit f{40}"):
+        plan(jobs, paths, resume=True)
+
+
+def test_supersede_keeps_stale_records_and_their_files_in_a_results_folder_of_their_own(tmp_path):
+    jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"])))
+    paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
+    job = jobs[2]
+    record = records.make_record("eval", "t", job.id, job.task, job.config_hash, 1.0,
+                                 videos={"success": "videos/t/a_success.gif"})
+    record["code_fingerprint"] = "0123456789abcdef"
+    records.write_record(paths.record(job), record)
+    video = os.path.join(paths.results, "videos", "t", "a_success.gif")
+    os.makedirs(os.path.dirname(video))
+    with open(video, "wb") as f:
+        f.write(b"GIF89a")
+    folders = runner.supersede({job.id: record}, paths)
+    old = os.path.join(paths.results, runner.SUPERSEDED, "0123456789abcdef")
+    assert folders == [old]
+    assert not os.path.exists(paths.record(job)) and not os.path.exists(video)
+    moved = records.load_records(os.path.join(old, "runs"))
+    assert [r["job"] for r in moved] == [job.id]
+    with open(os.path.join(old, moved[0]["videos"]["success"]), "rb") as f:
+        assert f.read() == b"GIF89a"  # the record's relative paths hold in its new folder
 
 
 def test_plan_refuses_records_made_under_other_settings(tmp_path):
@@ -163,7 +216,8 @@ def test_records_are_written_atomically_and_checked(tmp_path):
     assert os.listdir(os.path.dirname(path)) == ["x.json"]  # no temporary file left
     back = records.read_record(path)
     assert back["successes"] == 3 and back["schema"] == records.SCHEMA and back["hardware"]["cores"] >= 1
-    assert set(records.VERSIONED) <= set(back["versions"])
+    assert set(provenance.VERSIONED) <= set(back["versions"])
+    assert back["code_fingerprint"] == provenance.code()["code_fingerprint"]
     foreign = tmp_path / "runs" / "s" / "foreign.json"
     foreign.write_text(json.dumps({"hello": 1}))
     with pytest.raises(records.RecordError, match="not an mv_bench run record"):
@@ -374,12 +428,12 @@ def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, m
     seen = []
 
     def plan_then(outcome):
-        def fake_plan(jobs, paths, resume):
+        def fake_plan(jobs, paths, resume, rerun_stale=False):
             for folder in (results, work):  # held while the run reads the records
                 seen.append(json.loads((folder / lock.LOCK_FILE).read_text())["pid"])
             if isinstance(outcome, BaseException):
                 raise outcome
-            return [], set()
+            return [], set(), {}
         return fake_plan
 
     args = ["run", "--suite", suite, "--results", str(results), "--work", str(work), "--no-report", "--quiet"]

@@ -12,6 +12,10 @@ Common fields::
     job           the job's id, unique within the suite ("eval/door/multiview/50/s1/fixed")
     task          short task name ("door")
     config_hash   hash of everything that determines the job's result (see suite.py)
+    params        the job's parameters (what the suite asked of it; absent in records of
+                  ``mv-bench eval``)
+    code_fingerprint  the code that made it: the mv_bench package's source and the stack's
+                  versions (:mod:`mv_bench.provenance`); source_sha256: the source's hash
     git_commit    the mv_bench commit (null outside a git checkout); git_dirty: bool
     versions      {package: version} of the pinned stack
     hardware      {platform, cpu, cores, memory_gb, gpu}
@@ -56,15 +60,12 @@ import datetime
 import glob
 import json
 import os
-import platform
-import subprocess
 
 from mv_bench.io import write_json
+from mv_bench.provenance import code, hardware
 
 SCHEMA = "mv_bench.run_record/1"
 KINDS = ("collect", "train", "eval")
-#: the packages whose versions a record names
-VERSIONED = ("mv_bench", "robosuite", "mujoco", "robomimic", "torch", "torchvision", "numpy")
 
 
 #: the fields of an eval record that come from ``mv_bench.benchmark.evaluate.evaluate``'s result
@@ -88,67 +89,17 @@ class RecordError(Exception):
     """A record file that is not a readable mv_bench run record (one-line message)."""
 
 
-def _git(*args) -> str | None:
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        out = subprocess.run(["git", *args], cwd=here, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() if out.returncode == 0 else None
-
-
-def versions() -> dict:
-    """{package: installed version} of :data:`VERSIONED` (None when not installed)."""
-    from importlib import metadata
-
-    out = {}
-    for name in VERSIONED:
-        try:
-            out[name] = metadata.version(name.replace("_", "-"))
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def hardware() -> dict:
-    """The machine: platform, CPU model, core count, memory (GiB) and GPU (or None)."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    memory = None
-    try:
-        memory = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
-    except (ValueError, OSError, AttributeError):
-        pass
-    gpu = None
-    try:
-        import torch
-
-        if torch.cuda.is_available():
-            gpu = torch.cuda.get_device_name(0)
-    except ImportError:
-        pass
-    return {"platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count(), "memory_gb": memory, "gpu": gpu}
-
-
-_PROVENANCE = None
+_HARDWARE = None
 
 
 def provenance() -> dict:
     """The fields every record shares that describe where it was made (computed once per
-    process): git_commit, git_dirty, versions, hardware."""
-    global _PROVENANCE
-    if _PROVENANCE is None:
-        commit = _git("rev-parse", "HEAD")
-        status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
-        _PROVENANCE = {"git_commit": commit, "git_dirty": bool(status), "versions": versions(), "hardware": hardware()}
-    return dict(_PROVENANCE)
+    process): ``code_fingerprint``, ``source_sha256``, ``git_commit``, ``git_dirty``,
+    ``versions`` (:func:`mv_bench.provenance.code`) and ``hardware``."""
+    global _HARDWARE
+    if _HARDWARE is None:
+        _HARDWARE = hardware()
+    return {**code(), "versions": dict(code()["versions"]), "hardware": dict(_HARDWARE)}
 
 
 def make_record(kind: str, suite: str, job: str, task: str, config_hash: str, wall_time_s: float, **fields) -> dict:
@@ -201,5 +152,5 @@ def load_records(runs_dir: str, kind: str | None = None, suite: str | None = Non
     return records
 
 
-__all__ = ["SCHEMA", "KINDS", "EVAL_RESULT_FIELDS", "eval_result_fields", "RecordError", "versions", "hardware", "provenance", "make_record", "record_path",
-           "write_record", "read_record", "load_records"]
+__all__ = ["SCHEMA", "KINDS", "EVAL_RESULT_FIELDS", "eval_result_fields", "RecordError", "provenance",
+           "make_record", "record_path", "write_record", "read_record", "load_records"]

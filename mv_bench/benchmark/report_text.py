@@ -10,6 +10,7 @@ import csv
 from mv_bench.benchmark import heldout as _heldout
 from mv_bench.benchmark.markup import md_table
 from mv_bench.benchmark.report_model import label
+from mv_bench.provenance import commit_text
 
 #: the paper's names for the evaluation views
 VIEW_NAMES = {"multiview": "T_m", "fixed": "T_f"}
@@ -40,13 +41,6 @@ def hardware_text(hw: dict) -> str:
     return ", ".join(parts)
 
 
-def commit_text(commit, dirty, short=True) -> str:
-    """A record's git commit (12 hex digits when ``short``), marked when dirty."""
-    if commit is None:
-        return "no git checkout"
-    return (commit[:12] if short else commit) + (" (dirty)" if dirty else "")
-
-
 def _day(iso):
     return iso[:10] if iso else "unknown date"
 
@@ -71,7 +65,12 @@ def provenance_line(prov: dict) -> str:
     commits = ", ".join(commit_text(c, d) for c, d in prov["commits"])
     return (f"Suite{'s' if len(prov['suites']) > 1 else ''}: {', '.join(prov['suites'])} · "
             f"{prov['records']} eval record{'s' if prov['records'] != 1 else ''} · {' to '.join(days)} · "
-            f"hardware: {hardware} · git: {commits}")
+            f"hardware: {hardware} · git: {commits} · code: {code_text(prov['code'])}")
+
+
+def code_text(fingerprints: list) -> str:
+    """The provenance's code fingerprints, "none recorded" for records made before them."""
+    return ", ".join(f or "none recorded" for f in fingerprints) or "none recorded"
 
 
 def _plain(value):
@@ -132,5 +131,5 @@ def write_csv(path: str, fields: tuple, rows: list) -> None:
 
 
 __all__ = ["VIEW_NAMES", "DASH", "LEADERBOARD_HEADER", "ROBUSTNESS_HEADER", "LEADERBOARD_NOTE", "ROBUSTNESS_NOTE",
-           "HELDOUT_NOTE", "hardware_text", "commit_text", "fmt", "provenance_line", "leaderboard_cells",
+           "HELDOUT_NOTE", "hardware_text", "commit_text", "code_text", "fmt", "provenance_line", "leaderboard_cells",
            "robustness_cells", "markdown", "write_csv"]

@@ -1,6 +1,6 @@
 """``mv-bench run``: expand a suite into jobs and run them, locally or on Ray.
 
-    mv-bench run --suite configs/suites/quick.json [--resume] [--set KEY=VALUE] [--backend local|ray]
+    mv-bench run --suite configs/suites/quick.json [--resume [--rerun-stale]] [--set KEY=VALUE] [--backend local|ray]
                  [--address ADDR] [--cpus N] [--gpus N] [--results results] [--work data/suites/<suite>]
                  [--dry-run] [--no-report]
 
@@ -31,6 +31,14 @@ job is only run again when its dataset or checkpoint is gone and a job still to 
 needs it. A record made under other settings (another config hash) is an error: move it
 away or use another ``--results``.
 
+A record made by other code (another code fingerprint, :mod:`mv_bench.provenance`: the
+package's source and the stack's versions; a record older than fingerprints counts as
+other code) is *stale*, and so is one that depends on a stale job. ``--resume`` counts
+them and refuses; ``--resume --rerun-stale`` runs exactly those jobs again, after moving
+their records, and the videos and policy files these name, to
+``<results>/superseded/<their code fingerprint>/`` (the same layout as a results folder,
+so ``mv-bench report`` reads it). Nothing is deleted.
+
 When the jobs are done the report is written (``mv-bench report``), the leaderboard is
 printed and a summary line closes the run. Exit code 0: every job finished; 1: some
 failed (their logs are named); 2: bad input.
@@ -47,6 +55,7 @@ import subprocess
 import sys
 import time
 
+from mv_bench import provenance
 from mv_bench.benchmark import lock, records
 from mv_bench.benchmark.backends import LocalBackend, RayBackend, RunError
 from mv_bench.benchmark.jobs import Paths, execute, train_progress
@@ -60,10 +69,37 @@ BACKENDS = ("local", "ray")
 # --------------------------------------------------------------------------------------
 # planning
 # --------------------------------------------------------------------------------------
-def plan(jobs: list, paths: Paths, resume: bool) -> tuple:
-    """(jobs to run, ids of finished jobs) for ``jobs`` given the records in
-    ``paths.runs``; see the module docstring for the rules."""
-    finished = set()
+def stale_records(jobs: list, paths: Paths, finished: dict) -> dict:
+    """{job id: record} of the ``finished`` jobs ({job id: record}) whose record is stale:
+    made by other code (its :func:`mv_bench.provenance.code_identity` is not this code's
+    fingerprint), or depending on a job whose record is stale (its input will be made
+    again)."""
+    current = provenance.code()["code_fingerprint"]
+    stale = {}
+    for job in jobs:  # dependencies come first
+        record = finished.get(job.id)
+        if record is not None and (provenance.code_identity(record) != current
+                                   or any(dep in stale for dep in job.deps)):
+            stale[job.id] = record
+    return stale
+
+
+def _stale_error(stale: dict, paths: Paths) -> str:
+    made_by = sorted({provenance.code_identity(r) for r in stale.values()})
+    commits = sorted({provenance.commit_text(r.get("git_commit"), r.get("git_dirty")) for r in stale.values()})
+    return (f"{len(stale)} record{'s' if len(stale) != 1 else ''} in {os.path.join(paths.runs, paths.suite)} "
+            f"{'are' if len(stale) != 1 else 'is'} stale: made by other code ({', '.join(made_by)}; git "
+            f"{', '.join(commits)}) than this ({provenance.code()['code_fingerprint']}); pass --rerun-stale to run "
+            f"them again (the old records move to {os.path.join(paths.results, SUPERSEDED)}/), or --results DIR "
+            f"for a new run")
+
+
+def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False) -> tuple:
+    """(jobs to run, ids of finished jobs, {job id: stale record}) for ``jobs`` given the
+    records in ``paths.runs``; see the module docstring for the rules. Stale records
+    (:func:`stale_records`) are an error unless ``rerun_stale``, when their jobs run
+    again."""
+    finished = {}
     for job in jobs:
         path = paths.record(job)
         if not os.path.exists(path):
@@ -72,10 +108,14 @@ def plan(jobs: list, paths: Paths, resume: bool) -> tuple:
         if record.get("config_hash") != job.config_hash:
             raise RunError(f"{path} was made with other settings (config hash {record.get('config_hash')} != "
                            f"{job.config_hash}); move it away or pass --results DIR")
-        finished.add(job.id)
+        finished[job.id] = record
     if finished and not resume:
         raise RunError(f"{os.path.join(paths.runs, paths.suite)} already holds {len(finished)} records of this suite; "
                        f"pass --resume to finish that run (finished jobs are skipped) or --results DIR for a new one")
+    stale = stale_records(jobs, paths, finished)
+    if stale and not rerun_stale:
+        raise RunError(_stale_error(stale, paths))
+    finished = set(finished) - set(stale)
     dependants = {job.id: [] for job in jobs}
     for job in jobs:
         for dep in job.deps:
@@ -89,7 +129,37 @@ def plan(jobs: list, paths: Paths, resume: bool) -> tuple:
             if artifact is not None and not os.path.exists(artifact):
                 needed.add(job.id)
     todo = [job for job in jobs if job.id in needed]
-    return todo, finished - needed
+    return todo, finished - needed, stale
+
+
+#: where superseded records go, under the results folder: ``superseded/<code identity>/``
+#: mirrors the results folder (``runs/<suite>/<job>.json``, the videos and policy files
+#: the records name), so it can be reported on like any results folder
+SUPERSEDED = "superseded"
+
+
+def supersede(stale: dict, paths: Paths) -> list:
+    """Move each stale record ({job id: record}), and the results files it names (videos,
+    ``policy_file``), to ``<results>/superseded/<code identity>/``, at the same paths
+    relative to that folder as they had to the results folder; nothing is deleted.
+    Returns the folders written to."""
+    folders = []
+    for job_id, record in stale.items():
+        identity = provenance.code_identity(record).replace(" ", "-").replace("(", "").replace(")", "")
+        folder = os.path.join(paths.results, SUPERSEDED, identity)
+        named = [*record.get("videos", {}).values(), *([record["policy_file"]] if record.get("policy_file") else [])]
+        record_rel = os.path.relpath(records.record_path(paths.runs, paths.suite, job_id), paths.results)
+        for rel in [*named, record_rel]:
+            source = os.path.join(paths.results, rel)
+            if os.path.exists(source):
+                target = os.path.join(folder, rel)
+                os.makedirs(os.path.dirname(target), exist_ok=True)
+                if os.path.exists(target):
+                    raise RunError(f"cannot supersede {source}: {target} exists already")
+                os.replace(source, target)
+        if folder not in folders:
+            folders.append(folder)
+    return folders
 
 
 # --------------------------------------------------------------------------------------
@@ -252,6 +322,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a suite key, e.g. --set train.init=conv1.npy (repeatable)")
     parser.add_argument("--resume", action="store_true", help="finish an earlier run: skip the jobs with records")
+    parser.add_argument("--rerun-stale", action="store_true",
+                        help="with --resume: run again the jobs whose records other code made (kept in RESULTS/superseded)")
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run (default local)")
     parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: start one)")
     parser.add_argument("--cpus", type=int, default=None, help="cores to use (default: all of this machine's)")
@@ -294,7 +366,9 @@ def _run(args, held: contextlib.ExitStack) -> int:
             except lock.LockError as err:
                 raise RunError(str(err)) from None
         jobs = expand(suite)
-        todo, finished = plan(jobs, paths, args.resume)
+        if args.rerun_stale and not args.resume:
+            raise RunError("--rerun-stale goes with --resume (it re-runs the stale jobs of a run being finished)")
+        todo, finished, stale = plan(jobs, paths, args.resume, args.rerun_stale)
         gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
         if args.backend == "local":
             _check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
@@ -304,12 +378,20 @@ def _run(args, held: contextlib.ExitStack) -> int:
     counts = count_jobs(jobs)
     where = f"{cpus} cores" + (f", {len(gpu_ids)} GPU{'s' if len(gpu_ids) != 1 else ''}" if gpu_ids else "")
     print(f"{PROG}: suite {suite.name}: " + ", ".join(f"{n} {k}" for k, n in counts.items())
-          + f" jobs; {len(finished)} finished, {len(todo)} to run on {args.backend} ({where})")
+          + f" jobs; {len(finished)} finished, {len(todo)} to run on {args.backend} ({where})"
+          + (f", {len(stale)} of them stale (made by other code)" if stale else ""))
     if args.dry_run:
         for job in todo:
             print(f"  {job.id}  ({job.cpus} core{'s' if job.cpus > 1 else ''}"
                   + (f", {job.gpus:g} GPU" if job.gpus else "") + ")")
         return 0
+    if stale:
+        try:
+            moved = supersede(stale, paths)
+        except (OSError, RunError) as err:
+            print(f"{PROG}: error: {err}", file=sys.stderr)
+            return 2
+        print(f"{PROG}: {len(stale)} stale record{'s' if len(stale) != 1 else ''} moved to {', '.join(moved)}")
     try:
         if args.backend == "local":
             backend, gpus = LocalBackend(paths, args.resume, cpus, gpu_ids), len(gpu_ids)
