@@ -3,6 +3,7 @@
     mv-bench run --suite configs/suites/quick.json [--resume] [--backend ray]   # the main job
     mv-bench report [--runs results/runs] [--out results]
     mv-bench eval --policy my_module:make_policy --task door --view multiview [--name NAME]
+    mv-bench verify results/reference/quick [--sample N]   # re-score a results folder's records here
     mv-bench analyze-features --policy-m CKPT_M --policy-f CKPT_F --task door [--episodes 5]
     mv-bench check                      # a 15-second check of the install: envs, a dataset, views
     mv-bench tasks                      # list the tasks
@@ -223,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``mv-bench`` parser: every command sets ``handler``, a function of the parsed
     arguments that returns the exit code."""
     from mv_bench.analysis import features
-    from mv_bench.benchmark import report, runner, score
+    from mv_bench.benchmark import report, runner, score, verify
     from mv_bench.training.train import add_arguments as add_train_arguments
 
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
@@ -231,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
                                ("report", report, "leaderboard, plots and results/index.html from the run records"),
                                ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
+                               ("verify", verify, "re-make a results folder's records here and compare them"),
                                ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
         p = sub.add_parser(name, help=text)
         module.add_arguments(p)

@@ -1,4 +1,4 @@
-"""Atomic file writes: the one way mv_bench replaces a file.
+"""Atomic file writes, the one way mv_bench replaces a file, and file digests.
 
 A reader (a resumed run, a report, another process) sees either the old file or the
 whole new one, never half of it, even after a crash or a power cut: the content goes to
@@ -69,4 +69,15 @@ def torch_save(obj, path: str) -> None:
         torch.save(obj, tmp)
 
 
-__all__ = ["atomic_path", "write_text", "write_json", "torch_save"]
+def file_sha256(path: str) -> str:
+    """The SHA-256 of a file's bytes (64 hex digits)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+__all__ = ["atomic_path", "write_text", "write_json", "torch_save", "file_sha256"]

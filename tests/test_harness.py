@@ -1,7 +1,10 @@
 """The benchmark harness end to end on the smoke suite: a run killed part-way resumes and
-redoes nothing that had finished; the Ray backend gives the local backend's results;
-``mv-bench eval`` scores an outside policy into the leaderboard."""
+redoes nothing that had finished; records made by other code are stale, refused by
+``--resume`` and re-run by ``--rerun-stale``; ``mv-bench verify`` re-makes the records; the
+Ray backend gives the local backend's results; ``mv-bench eval`` scores an outside policy
+into the leaderboard."""
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -9,6 +12,7 @@ import time
 
 import pytest
 
+from mv_bench import provenance
 from mv_bench.benchmark import lock, records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -200,6 +204,97 @@ def test_outside_policy_enters_the_leaderboard(smoke_run, tmp_path):
     with open(os.path.join(results, "leaderboard.md")) as f:
         text = f.read()
     assert "| still |" in text and "| peek (privileged) |" in text
+
+
+def _copy_run(smoke_run, tmp_path):
+    """A copy of the smoke run's results and work folders (tests that change them)."""
+    results, work = str(tmp_path / "results"), str(tmp_path / "work")
+    shutil.copytree(smoke_run["results"], results)
+    shutil.copytree(smoke_run["work"], work)
+    return results, work
+
+
+def test_a_source_change_makes_every_record_stale_and_resume_refuses(smoke_run, tmp_path):
+    results, work = _copy_run(smoke_run, tmp_path)
+    before = snapshot(os.path.join(results, "runs"))
+    # the same package with one comment more, imported instead of the checkout's
+    code = tmp_path / "code"
+    shutil.copytree(os.path.join(ROOT, "mv_bench"), code / "mv_bench", ignore=shutil.ignore_patterns("__pycache__"))
+    with open(code / "mv_bench" / "benchmark" / "suite.py", "a") as f:
+        f.write("\n# a change that makes no difference but to the source's hash\n")
+    out = subprocess.run([sys.executable, "-m", "mv_bench.cli", "run", "--suite", SMOKE, "--results", results,
+                          "--work", work, "--quiet", "--resume"], capture_output=True, text=True, timeout=300,
+                         cwd=str(tmp_path), env=dict(os.environ, PYTHONPATH=str(code)))
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr[-2000:]
+    assert f"{SMOKE_JOBS} records in {os.path.join(results, 'runs', 'smoke')} are stale" in out.stderr
+    assert "--rerun-stale" in out.stderr
+    assert snapshot(os.path.join(results, "runs")) == before  # nothing moved or rewritten
+
+
+def test_rerun_stale_runs_exactly_the_stale_jobs_and_keeps_the_old_records(smoke_run, tmp_path):
+    results, work = _copy_run(smoke_run, tmp_path)
+    runs = os.path.join(results, "runs")
+    stale = ["eval/door/multiview/4demos/seed1/fixed", "eval/door/fixed/4demos/seed1/yaw+0.20_+0.40"]
+    old = {}
+    for job in stale:
+        path = records.record_path(runs, "smoke", job)
+        record = records.read_record(path)
+        record["code_fingerprint"] = "0" * 16  # as if other code had made it
+        records.write_record(path, record)
+        old[path] = record
+    before = snapshot(runs)
+    args = ["run", "--suite", SMOKE, "--results", results, "--work", work, "--quiet", "--no-report", "--resume"]
+    refused = mv_bench(*args)
+    assert refused.returncode == 2 and f"2 records in {os.path.join(runs, 'smoke')} are stale" in refused.stderr
+    assert snapshot(runs) == before
+    rerun = mv_bench(*args, "--rerun-stale")
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert f"2 jobs run, {SMOKE_JOBS - 2} skipped" in rerun.stdout
+    after = snapshot(runs)
+    assert set(after) == set(before)
+    for path, state in before.items():
+        if path in old:  # made again by this code, with the same episodes
+            new = records.read_record(path)
+            assert new["code_fingerprint"] == provenance.code()["code_fingerprint"]
+            assert new["episode_success"] == old[path]["episode_success"]
+            assert new["episode_returns"] == old[path]["episode_returns"]
+        else:
+            assert after[path] == state, f"{path} was redone"
+    kept = records.load_records(os.path.join(results, "superseded", "0" * 16, "runs"))
+    assert sorted(r["job"] for r in kept) == sorted(stale)
+    for r in kept:  # the videos went with their records
+        assert all(os.path.isfile(os.path.join(results, "superseded", "0" * 16, v)) for v in r["videos"].values())
+
+
+def test_verify_agrees_with_the_run_and_finds_a_changed_record(smoke_run, tmp_path):
+    results, _ = _copy_run(smoke_run, tmp_path)
+    out = mv_bench("verify", results, "--quiet")
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "0 disagree" in out.stdout
+    assert out.stdout.count("\nagree    eval ") + out.stdout.startswith("agree    eval ") == 8
+    assert out.stdout.count("agree    collect") == 2 and out.stdout.count("agree    train") == 2
+    # one episode of the first eval record changed: verify (on a sample that holds it) disagrees, naming it
+    runs = os.path.join(results, "runs")
+    first = records.load_records(runs, kind="eval", suite="smoke")[0]
+    first["episode_success"][0] = not first["episode_success"][0]
+    first["successes"] = sum(first["episode_success"])
+    records.write_record(first.pop("_path"), first)
+    out = mv_bench("verify", results, "--quiet", "--sample", "1")
+    assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
+    lines = [line for line in out.stdout.splitlines() if line.startswith("DISAGREE")]
+    assert len(lines) == 1 and first["job"] in lines[0] and "episode 0: success" in lines[0]
+    # a policy file that is not the one its record names
+    train = records.load_records(runs, kind="train", suite="smoke")[0]
+    with open(os.path.join(results, train["policy_file"]), "ab") as f:
+        f.write(b"x")
+    out = mv_bench("verify", results, "--quiet", "--sample", "1")
+    assert out.returncode == 1 and f"DISAGREE train   {train['job']}" in out.stdout
+
+
+def test_verify_bad_input_is_one_line(tmp_path):
+    out = mv_bench("verify", str(tmp_path))
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
+    assert "not a results folder" in out.stderr
 
 
 @pytest.mark.parametrize("args, message", [

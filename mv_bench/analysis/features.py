@@ -103,7 +103,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import os
 import sys
@@ -111,6 +110,7 @@ import sys
 import numpy as np
 
 from mv_bench.analysis import geometry as geo
+from mv_bench.io import file_sha256
 from mv_bench.analysis.feature_recording import (GRASP_RADIUS, PROG, FeatureError, PolicySamples,  # noqa: F401
                                                  SoftArgmaxReader, record_policy)
 
@@ -174,7 +174,7 @@ def analyze(samples: PolicySamples, object_body: str) -> dict:
     dead = np.flatnonzero(flat.all(axis=0))
     dead_set = set(dead.tolist())
     name = lambda f: f"m{f // samples.n_channels}c{f % samples.n_channels}"  # noqa: E731
-    result = {"checkpoint": os.path.abspath(samples.checkpoint), "sha256": _sha256(samples.checkpoint),
+    result = {"checkpoint": os.path.abspath(samples.checkpoint), "sha256": file_sha256(samples.checkpoint),
               "members": samples.n_members, "channels_per_member": samples.n_channels,
               "features": n_features, "samples": n_samples,
               "dead": {"count": int(len(dead)), "features": [name(f) for f in dead]},
@@ -210,14 +210,6 @@ def analyze(samples: PolicySamples, object_body: str) -> dict:
                                     "mean": None if stats is None else stats["mean"],
                                     "cov": None if stats is None else stats["cov"]})
     return result
-
-
-def _sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------------------

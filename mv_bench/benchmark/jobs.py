@@ -5,11 +5,16 @@ Where things go (``paths``: :class:`Paths`)::
     <work>/data/<task>_<view>.hdf5                          collect: the expert dataset
     <work>/train/<task>_<view>_<N>demos_seed<S>/            train: mv-bench train's output
     <results>/runs/<suite>/<job id>.json                    every job: its record
+    <results>/policies/<suite>/<task>_<view>_<N>demos_seed<S>.pth   train: a copy of the
+                                                            checkpoint, named by its record
     <work>/logs/<job id, '/' as '_'>.log                    every job: its output
     <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
 
-Datasets and checkpoints are large and stay in the work folder (``data/suites/<suite>``
-by default, not in git); records and videos are the results.
+Datasets are large and stay in the work folder (``data/suites/<suite>`` by default, not
+in git); records, videos and the policies (1-2 MB a member) are the results: a results
+folder holds what ``mv-bench verify`` needs to re-score every record in it. A collect
+record carries per-demo digests of the dataset's actions and states instead of the data
+(:func:`mv_bench.data.dataset.episode_digests`).
 """
 from __future__ import annotations
 
@@ -17,9 +22,11 @@ import copy
 import dataclasses
 import json
 import os
+import shutil
 import time
 
 from mv_bench.benchmark import records
+from mv_bench.io import atomic_path, file_sha256
 from mv_bench.benchmark.suite import Job
 
 
@@ -51,6 +58,10 @@ class Paths:
     def checkpoint(self, task: str, view: str, demos: int, seed: int) -> str:
         return os.path.join(self.train_dir(task, view, demos, seed), "model_best.pth")
 
+    def policy(self, task: str, view: str, demos: int, seed: int) -> str:
+        """The results folder's copy of a train job's checkpoint."""
+        return os.path.join(self.results, "policies", self.suite, f"{task}_{view}_{demos}demos_seed{seed}.pth")
+
     def artifact(self, job: Job) -> str | None:
         """The file later jobs read from ``job`` (None for eval jobs)."""
         p = job.params
@@ -71,25 +82,37 @@ def _merge(base: dict, overrides: dict) -> dict:
     return out
 
 
-def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
+def collect_dataset(task: str, params: dict, out: str, episodes: int, workers: int = 1, resume: bool = False,
+                    progress: bool = True):
+    """Collect ``episodes`` demos of ``task`` into ``out`` as a collect job with ``params``
+    does (its view or view set, seed, DART noise, filter-key counts up to ``episodes``);
+    returns :func:`mv_bench.data.collect.collect`'s report. The first k demos do not
+    depend on ``episodes`` or ``workers``."""
     from mv_bench.data.collect import collect
     from mv_bench.experts import DARTNoise
+
+    noise = DARTNoise(params["dart_sigma"]) if params["dart_sigma"] else None
+    # a view set (suite key view_sets) is collected in its env view with its base yaws
+    base_yaws = params.get("base_yaws")
+    env_kwargs = None if base_yaws is None else {"base_yaws": tuple(base_yaws)}
+    counts = [c for c in params["counts"] if c <= episodes] or [episodes]
+    return collect(task, params.get("env_view", params["view"]), episodes, out, seed=params["seed"], workers=workers,
+                   noise=noise, resume=resume, counts=counts, progress=progress, env_kwargs=env_kwargs)
+
+
+def run_collect(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
+    from mv_bench.data.dataset import episode_digests
 
     p = job.params
     out = paths.dataset(job.task, p["view"])
     os.makedirs(os.path.dirname(out), exist_ok=True)
     if os.path.exists(out):  # a finished dataset whose record was not written: redo it from scratch
         os.remove(out)
-    noise = DARTNoise(p["dart_sigma"]) if p["dart_sigma"] else None
-    # a view set (suite key view_sets) is collected in its env view with its base yaws
-    base_yaws = p.get("base_yaws")
-    env_kwargs = None if base_yaws is None else {"base_yaws": tuple(base_yaws)}
-    report = collect(job.task, p.get("env_view", p["view"]), p["episodes"], out, seed=p["seed"], workers=p["workers"],
-                     noise=noise, resume=resume, counts=p["counts"], progress=progress, env_kwargs=env_kwargs)
+    report = collect_dataset(job.task, p, out, p["episodes"], workers=p["workers"], resume=resume, progress=progress)
     fields = {"view": p["view"], "dataset": os.path.abspath(out), "demos": report.demos, "attempts": report.attempts,
-              "failures": report.failures, "steps": report.steps}
-    if base_yaws is not None:
-        fields["base_yaws"] = list(base_yaws)
+              "failures": report.failures, "steps": report.steps, "episode_digests": episode_digests(out)}
+    if p.get("base_yaws") is not None:
+        fields["base_yaws"] = list(p["base_yaws"])
     return fields
 
 
@@ -140,9 +163,14 @@ def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
                     demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None),
                     resume=resume)
+    policy = paths.policy(job.task, p["view"], p["demos"], p["seed"])
+    os.makedirs(os.path.dirname(policy), exist_ok=True)
+    with atomic_path(policy) as tmp:
+        shutil.copyfile(summary["checkpoint"], tmp)
     return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
             "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
-            "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"]}
+            "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"],
+            "policy_file": os.path.relpath(policy, paths.results), "policy_sha256": file_sha256(policy)}
 
 
 #: what a scored policy is given: ``"policy"``, the policy observations
@@ -188,6 +216,7 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
     if "train_yaws" in p:  # a view set's policy
         fields["train_yaws"] = p["train_yaws"]
     fields["policy_source"] = os.path.abspath(checkpoint)
+    fields["policy_sha256"] = file_sha256(checkpoint)
     fields.update(evaluate_condition(lambda: CheckpointPolicy(checkpoint, device="cpu"), job.task, p["eval_view"],
                                      p["yaw_range"], p["episodes"], p["env_seed"], p["workers"], p["lanes"],
                                      paths.results, paths.suite, job.id, p["videos"], progress))
@@ -206,8 +235,8 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
     else:
         raise ValueError(f"unknown job kind {job.kind!r}")
     return records.make_record(job.kind, paths.suite, job.id, job.task, job.config_hash,
-                               time.perf_counter() - start, **fields)
+                               time.perf_counter() - start, params=job.params, **fields)
 
 
-__all__ = ["Paths", "OBSERVATIONS", "execute", "evaluate_condition", "train_config", "train_progress",
+__all__ = ["Paths", "OBSERVATIONS", "execute", "collect_dataset", "evaluate_condition", "train_config", "train_progress",
            "train_device"]

@@ -29,6 +29,7 @@ continues from; never a half-written dataset.
 from __future__ import annotations
 
 import glob
+import hashlib
 import json
 import os
 import shutil
@@ -192,6 +193,31 @@ class DatasetWriter:
                     mask.create_dataset(key, data=np.array(demos, dtype="S"))
         shutil.rmtree(self.parts)
         return len(names)
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode() + a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def episode_digests(path: str, demos: int | None = None) -> list:
+    """Per demo, in order (``demo_0``, ``demo_1``, ...; the first ``demos`` only, when
+    given): ``{"demo", "samples", "actions", "states"}``, the last two 16-hex-digit
+    SHA-256 digests of the demo's ``actions`` (with ``executed_actions`` after them, when
+    the demo has DART noise) and of its ``states``, dtype and shape included. Two
+    collections agree bit for bit on a demo when its digests are equal."""
+    out = []
+    with h5py.File(path, "r") as f:
+        names = sorted((k for k in f["data"].keys() if k.startswith("demo_")), key=lambda k: int(k[5:]))
+        for name in names[:demos]:
+            demo = f["data"][name]
+            actions = [demo["actions"][()]] + ([demo["executed_actions"][()]] if "executed_actions" in demo else [])
+            out.append({"demo": name, "samples": int(demo.attrs["num_samples"]), "actions": _digest(*actions),
+                        "states": _digest(demo["states"][()])})
+    return out
 
 
 def _write_demo(group, episode: dict) -> None:
