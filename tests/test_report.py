@@ -33,11 +33,14 @@ def _eval(runs, out, job, task, successes, episodes=10, suite=SUITE, videos=True
         _gif(os.path.join(out, rec_videos["success"]), (40, 160, 60))
         _gif(os.path.join(out, rec_videos["failure"]), (200, 40, 40))
     success = [k < successes for k in range(episodes)]
+    # the provenance fields (code_fingerprint, git_commit, ...) replace what make_record stamps
+    made_by = {k: fields.pop(k) for k in list(fields) if k in records.provenance()}
     record = records.make_record(
         "eval", suite, job, task, "test", 1.0, policy_source="test", env_seed=100, episodes=episodes,
         successes=successes, success_rate=successes / episodes, episode_success=success,
         episode_returns=[0.0] * episodes, episode_steps=[10] * episodes, episode_base_yaw=[0.0] * episodes,
         mean_base_yaw=0.0, videos=rec_videos, **fields)
+    record.update(made_by)
     records.write_record(records.record_path(runs, suite, job), record)
 
 
@@ -181,6 +184,36 @@ def test_a_policy_given_privileged_observations_has_its_own_marked_row(tmp_path)
         assert "mine (privileged)" in f.read()
 
 
+def test_records_of_different_code_are_refused_in_one_table_unless_asked_and_then_marked(tmp_path, capsys):
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    for seed, fingerprint, commit in ((1, "aaaaaaaaaaaaaaaa", "1" * 40), (2, "bbbbbbbbbbbbbbbb", "2" * 40)):
+        _eval(runs, out, f"eval/door/multiview/50demos/seed{seed}/multiview", "door", 5, videos=False, demos=50,
+              seed=seed, code_fingerprint=fingerprint, git_commit=commit, git_dirty=False, **_bc("multiview"))
+    for r in records.load_records(runs):
+        assert r["code_fingerprint"] in ("aaaaaaaaaaaaaaaa", "bbbbbbbbbbbbbbbb")
+    code, err = _run_error(capsys, runs, out)
+    assert code == 2 and err.count("\n") == 1
+    assert "2 versions of the code (aaaaaaaaaaaaaaaa, bbbbbbbbbbbbbbbb)" in err and "--mixed-code" in err
+    assert not os.path.exists(os.path.join(out, "leaderboard.md"))
+    result = report.write_report(runs, out, mixed_code=True)
+    assert {w["suite"] for w in result["leaderboard"]} == {f"{SUITE} @ 111111111111, code aaaaaaaa",
+                                                           f"{SUITE} @ 222222222222, code bbbbbbbb"}
+    assert [w["seeds"] for w in result["leaderboard"]] == [1, 1]  # never pooled across code
+    assert f"| {SUITE} @ 111111111111, code aaaaaaaa | door | π_m |" in result["leaderboard_md"]
+    with open(result["index_html"], encoding="utf-8") as f:
+        page = f.read()
+    assert "Code fingerprint" in page and "aaaaaaaaaaaaaaaa, bbbbbbbbbbbbbbbb" in page
+
+
+def test_records_from_before_fingerprints_are_told_apart_by_their_commit(tmp_path, capsys):
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    for seed, commit in ((1, "1" * 40), (2, "2" * 40)):
+        _eval(runs, out, f"eval/door/multiview/50demos/seed{seed}/multiview", "door", 5, videos=False, demos=50,
+              seed=seed, code_fingerprint=None, git_commit=commit, **_bc("multiview"))
+    code, err = _run_error(capsys, runs, out)
+    assert code == 2 and f"commit {'1' * 40}" in err and f"commit {'2' * 40}" in err
+
+
 def test_robustness_is_width_weighted(made):
     runs, out, result = made
     robust = _row(result["robustness"], policy="bc_multiview")
@@ -267,7 +300,7 @@ def test_run_prints_markdown(made, capsys):
 
 
 def _run_error(capsys, runs, out):
-    code = report.run(argparse.Namespace(runs=str(runs), out=str(out), suite=None))
+    code = report.run(argparse.Namespace(runs=str(runs), out=str(out), suite=None, mixed_code=False))
     err = capsys.readouterr().err
     return code, err
 

@@ -1,6 +1,6 @@
 """``mv-bench report``: leaderboard tables, plots and a static HTML page from eval records.
 
-    mv-bench report [--runs results/runs] [--out results] [--suite NAME]
+    mv-bench report [--runs results/runs] [--out results] [--suite NAME] [--mixed-code]
 
 Input: the ``eval`` run records under ``--runs`` (see :mod:`mv_bench.benchmark.records`).
 Output, in ``--out``::
@@ -36,6 +36,11 @@ its training yaws and outside them, mean ± 2 SE over seeds (:mod:`mv_bench.benc
 defines them); with view-set policies (held-out-view suites) a plot per task marks each
 policy's training yaws (:mod:`mv_bench.benchmark.heldout_plot`).
 
+Code. Every table holds records of one code fingerprint (:mod:`mv_bench.provenance`):
+records made by different code are refused, unless ``--mixed-code``, which keeps the
+versions apart as if they were suites named ``<suite> @ <commit>, code <fingerprint>``.
+The provenance block names the fingerprints and commits.
+
 Video paths in records are relative to the results folder; the page links them relative
 to ``--out``, so ``--out`` should be that folder (the default).
 
@@ -65,6 +70,7 @@ from mv_bench.benchmark.report_model import (LEADERBOARD_FIELDS, POLICY_NAMES, R
 from mv_bench.benchmark.report_page import page
 from mv_bench.benchmark.report_plots import make_plots
 from mv_bench.benchmark.report_text import VIEW_NAMES, markdown, write_csv
+from mv_bench.provenance import code_identity, commit_text
 
 PROG = "mv-bench report"
 
@@ -79,9 +85,29 @@ def _write(path: str, text: str) -> str:
     return path
 
 
-def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite: str | None = None) -> dict:
+def _mark_code(everything: list, records: list, where: str, mixed_code: bool) -> None:
+    """Refuse eval ``records`` from more than one version of the code (their
+    :func:`mv_bench.provenance.code_identity`) unless ``mixed_code``; then name each
+    record's code in its suite (``"quick @ 5037d9297c57, code 1a2b3c4d"``), so that every
+    table, plot and finding keeps the versions apart and every row says its commit."""
+    identities = {code_identity(r) for r in records}
+    if len(identities) < 2:
+        return
+    if not mixed_code:
+        raise ReportError(f"the eval records under {where} were made by {len(identities)} versions of the code "
+                          f"({', '.join(sorted(identities))}); one table mixes them only with --mixed-code, which "
+                          "marks every row with its commit")
+    for r in everything:
+        fingerprint = r.get("code_fingerprint")
+        r["suite"] = (f"{r['suite']} @ {commit_text(r.get('git_commit'), r.get('git_dirty'))}"
+                      + (f", code {fingerprint[:8]}" if fingerprint else ""))
+
+
+def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite: str | None = None,
+                 mixed_code: bool = False) -> dict:
     """Read the eval records under ``runs_dir`` (one ``suite``, or all) and write the
-    report into ``out_dir`` (see module docstring). Returns ``leaderboard_md`` (the
+    report into ``out_dir`` (see module docstring). Records of more than one code
+    fingerprint are a :class:`ReportError` unless ``mixed_code`` (:func:`_mark_code`). Returns ``leaderboard_md`` (the
     markdown text), the paths ``leaderboard_md_path``, ``leaderboard_csv``,
     ``robustness_csv``, ``training_csv``, ``index_html`` and ``plots`` (list), and the rows
     ``leaderboard``, ``robustness`` and ``training``; ``findings`` (the model of
@@ -95,6 +121,7 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
         raise ReportError(f"no eval records under {where}")
     for r in records:
         check(r)
+    _mark_code(everything, records, runs_dir, mixed_code)
     rows = leaderboard(records)
     curves = ood_curves(records)
     robust = robustness(curves)
@@ -127,6 +154,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--runs", default="results/runs", help="run-records folder (default results/runs)")
     parser.add_argument("--out", default="results", help="output folder, the results folder (default results)")
     parser.add_argument("--suite", default=None, help="report on this suite only (default: every suite)")
+    parser.add_argument("--mixed-code", action="store_true",
+                        help="allow records made by different code in one report; every row is marked with its commit")
 
 
 def run(args) -> int:
@@ -134,7 +163,7 @@ def run(args) -> int:
     error and exit code 2 on bad input (no records, a file that is not a record, an
     unwritable output folder)."""
     try:
-        result = write_report(args.runs, args.out, args.suite)
+        result = write_report(args.runs, args.out, args.suite, args.mixed_code)
     except (ReportError, RecordError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2

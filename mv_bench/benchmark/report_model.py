@@ -186,7 +186,8 @@ def training(train_records: list) -> list:
 
 def provenance(records: list) -> dict:
     """What the records say about where and when they were made: suites, first and last
-    ``created`` times, distinct hardware, git commits (with dirty flag) and versions."""
+    ``created`` times, distinct hardware, git commits (with dirty flag), code
+    fingerprints (None for a record made before fingerprints) and versions."""
 
     def distinct(values):
         out = []
@@ -200,6 +201,7 @@ def provenance(records: list) -> dict:
             "first": created[0] if created else None, "last": created[-1] if created else None,
             "hardware": distinct(r.get("hardware") for r in records if r.get("hardware")),
             "commits": distinct((r.get("git_commit"), bool(r.get("git_dirty"))) for r in records),
+            "code": distinct(r.get("code_fingerprint") for r in records),
             "versions": distinct(r.get("versions") for r in records if r.get("versions"))}
 
 

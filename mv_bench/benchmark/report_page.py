@@ -15,7 +15,7 @@ from mv_bench.benchmark.markup import href as _href
 from mv_bench.benchmark.markup import html_table as _html_table
 from mv_bench.benchmark.report_model import demos_order, policy_order, view_order
 from mv_bench.benchmark.report_text import (DASH, HELDOUT_NOTE, LEADERBOARD_HEADER, LEADERBOARD_NOTE,
-                                            ROBUSTNESS_HEADER, ROBUSTNESS_NOTE, commit_text, hardware_text,
+                                            ROBUSTNESS_HEADER, ROBUSTNESS_NOTE, code_text, commit_text, hardware_text,
                                             leaderboard_cells, robustness_cells)
 
 _POLICY_HTML = {"bc_multiview": "π<sub>m</sub>", "bc_fixed": "π<sub>f</sub>"}
@@ -175,7 +175,9 @@ def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_d
     commits = "<br>".join(f"<code>{_e(commit_text(c, d, short=False))}</code>" for c, d in prov["commits"])
     prov_rows = [["Suites", _e(", ".join(prov["suites"]))], ["Eval records", _e(prov["records"])],
                  ["Created", _e(f"{prov['first'] or 'unknown'} to {prov['last'] or 'unknown'} (UTC)")],
-                 ["Hardware", hardware], ["Git commit", commits], ["Versions", versions or "unknown"]]
+                 ["Hardware", hardware], ["Git commit", commits],
+                 ["Code fingerprint", f"<code>{_e(code_text(prov['code']))}</code>"],
+                 ["Versions", versions or "unknown"]]
     prov_table = "<table class=\"prov\"><tbody>" + "".join(
         f"<tr><td>{a}</td><td>{b}</td></tr>" for a, b in prov_rows) + "</tbody></table>"
     figures = "\n".join(
