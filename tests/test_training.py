@@ -499,6 +499,34 @@ def test_single_policy_is_a_plain_robomimic_bc_checkpoint_and_records_its_init(d
     env.close()
 
 
+def test_a_damaged_foreign_or_other_task_checkpoint_is_a_one_line_refusal(trained, tmp_path):
+    from mv_bench.training.policy import CheckpointError
+
+    good = os.path.join(trained, "model_best.pth")
+    cut = tmp_path / "cut.pth"
+    cut.write_bytes(open(good, "rb").read()[:5000])  # a copy stopped half-way
+    foreign = tmp_path / "foreign.pth"
+    torch.save({"hello": torch.zeros(2)}, foreign)
+    for bad in (cut, foreign):
+        with pytest.raises(CheckpointError) as err:
+            CheckpointPolicy(str(bad))
+        assert str(bad) in str(err.value) and "not a readable robomimic checkpoint" in str(err.value)
+        assert "\n" not in str(err.value)
+    policy = CheckpointPolicy(good)
+    policy.check_task("MVDoor")
+    with pytest.raises(CheckpointError, match="trained on MVDoor; it cannot play MVLift"):
+        policy.check_task("MVLift")
+    # mv-bench eval refuses both before it builds an env
+    for spec, task, message in ((str(cut), "door", "not a readable robomimic checkpoint"),
+                                (good, "lift", "trained on MVDoor; it cannot play MVLift")):
+        res = subprocess.run([sys.executable, "-m", "mv_bench.cli", "eval", "--policy", spec, "--task", task, "--view",
+                              "multiview", "--results", str(tmp_path / "results"), "--quiet"],
+                             cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr[-2000:]
+        assert message in res.stderr
+    assert not os.path.exists(tmp_path / "results" / "runs")  # no record of a refused evaluation
+
+
 def run_launcher(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "mv_bench.robomimic", *args], cwd=REPO_ROOT,
                           capture_output=True, text=True, timeout=timeout)

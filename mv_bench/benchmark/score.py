@@ -97,6 +97,13 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
     if os.path.exists(path):
         raise ScoreError(f"{path} exists: policy {name!r} was scored on this condition; choose another --name")
     factory = policy_factory(spec)
+    if spec.endswith(".pth"):  # load it once here: a damaged or another task's checkpoint is refused up front
+        from mv_bench.training.policy import CheckpointError
+
+        try:
+            factory().check_task(env_name(task))
+        except CheckpointError as err:
+            raise ScoreError(str(err)) from None
     start = time.perf_counter()
     settings = {"policy_source": spec, "task": task, "eval_view": view, "yaw_range": yaw_range, "episodes": episodes,
                 "env_seed": env_seed, "observations": observations}

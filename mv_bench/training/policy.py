@@ -37,6 +37,10 @@ from typing import Callable, Protocol, runtime_checkable
 import numpy as np
 
 
+class CheckpointError(Exception):
+    """A checkpoint that cannot be loaded, or that is asked to play another task (one line)."""
+
+
 @runtime_checkable
 class Policy(Protocol):
     """What the evaluation scores."""
@@ -81,7 +85,12 @@ class CheckpointPolicy:
 
         compat.apply()
         self.path = path
-        self.rollout_policy, self.ckpt = FileUtils.policy_from_checkpoint(ckpt_path=path, device=device)
+        try:
+            self.rollout_policy, self.ckpt = FileUtils.policy_from_checkpoint(ckpt_path=path, device=device)
+        except Exception as err:  # noqa: BLE001  (truncated, corrupt or foreign: torch and robomimic raise many kinds)
+            first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            raise CheckpointError(f"{path}: not a readable robomimic checkpoint ({type(err).__name__}"
+                                  + (f": {first[:200]}" if first else "") + ")") from None
         config = json.loads(self.ckpt["config"])
         self.obs_modalities = {k: m for m, keys in config["observation"]["modalities"]["obs"].items() for k in keys}
         from mv_bench.training.ensemble import EnsemblePolicy
@@ -94,6 +103,14 @@ class CheckpointPolicy:
     def spreads(self) -> list:
         """Per-step member spread of the current episode (ensembles; else empty)."""
         return list(getattr(self.rollout_policy, "spreads", []))
+
+    def check_task(self, env_name: str) -> None:
+        """:class:`CheckpointError` unless the checkpoint was trained on the env ``env_name``
+        (its view may differ: scoring a policy away from its training view is the point)."""
+        trained = (self.ckpt.get("env_metadata") or {}).get("env_name")
+        if trained != env_name:
+            raise CheckpointError(f"{self.path} was trained on {trained}; it cannot play {env_name} (its actions and "
+                                  "observations are another task's)")
 
     def reset(self) -> None:
         self.rollout_policy.start_episode()
@@ -201,5 +218,5 @@ def rollout(policy, env, seed: int | None = None, horizon: int | None = None) ->
     return {"success": success, "steps": steps, "return": total}
 
 
-__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "as_policy", "act_batch", "env_from_checkpoint",
-           "rollout"]
+__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "CheckpointError", "as_policy", "act_batch",
+           "env_from_checkpoint", "rollout"]
