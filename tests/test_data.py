@@ -174,6 +174,29 @@ def test_validate_reports_defects(tmp_path, lift_dataset):
     assert run("-m", "mv_bench.cli", "validate", broken, "--replay", "0").returncode == 1
 
 
+def test_validate_reports_every_defect_non_finite_values_and_empty_demos_without_a_traceback(tmp_path, lift_dataset):
+    broken = str(tmp_path / "broken.hdf5")
+    with open(lift_dataset, "rb") as src, open(broken, "wb") as dst:
+        dst.write(src.read())
+    with h5py.File(broken, "a") as f:
+        f["data/demo_0/actions"][3, 1] = np.nan  # the demo validate would replay first
+        depth = f["data/demo_1/obs/basecam_depth"]
+        depth[0, 0, 0, 0] = np.inf
+        demo = f["data/demo_1"]
+        del demo["obs/robot0_base_to_eef_pos"]
+        empty = f["data"].create_group("demo_9")
+        empty.attrs["num_samples"] = 0
+        empty.attrs["model_file"] = demo.attrs["model_file"]
+    proc = run("-m", "mv_bench.cli", "validate", broken, "--replay", "2")
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    defects = [line for line in proc.stdout.splitlines() if "DEFECT" in line]
+    for expected in ("demo_0/actions: 1 non-finite", "demo_1/obs/basecam_depth: 1 non-finite",
+                     "demo_1/obs: missing key robot0_base_to_eef_pos", "demo_9: holds no samples"):
+        assert any(expected in d for d in defects), (expected, defects)
+    (replayed,) = [line for line in proc.stdout.splitlines() if "replay drift:" in line]
+    assert "demo_0" not in replayed and "demo_1" not in replayed  # a demo with a defect is not replayed
+
+
 def test_teleop_loop_records_a_scripted_device_and_appends(tmp_path):
     """A device that replays an expert's motion through robosuite's Device interface: the
     loop keeps the successful episode, discards a reset one, and appends to the file."""

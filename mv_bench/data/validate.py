@@ -2,9 +2,11 @@
 
 ``validate(path)`` returns a report: the defects found (empty when the file is good) and
 a few facts. It checks that the file is HDF5 and readable, that ``env_args`` parses and
-names an mv_bench task, every demo's keys, shapes, dtypes and counts against the env that
-``env_args`` builds, the filter keys (nested subsets, disjoint train/valid), and replays a
-sample of demos from their first state through their actions.
+names an mv_bench task, every demo's keys, shapes, dtypes, counts and finite values against
+the env that ``env_args`` builds (a demo with no samples, a NaN or an inf is a defect), the
+filter keys (nested subsets, disjoint train/valid), and replays the first demos without
+defects from their first state through their actions. Every defect found is reported,
+not only the first.
 """
 from __future__ import annotations
 
@@ -92,20 +94,34 @@ def validate(path: str, replay_demos: int = 2) -> Report:
             return report
         spec = env.reset()
         state_dim = env.sim.get_state().flatten().shape[0]
-        total = 0
+        total, readable = 0, []
         for name in demos:
-            total += _check_demo(data[name], name, spec, env.action_dim, state_dim, report.defects)
+            before = len(report.defects)
+            try:
+                total += _check_demo(data[name], name, spec, env.action_dim, state_dim, report.defects)
+            except OSError as err:  # a truncated or corrupt file: this demo's data cannot be read
+                report.defects.append(f"{name}: cannot be read ({str(err).splitlines()[0]})")
+            if len(report.defects) == before:
+                readable.append(name)
         if data.attrs.get("total") != total:
             report.defects.append(f"data.attrs['total'] = {data.attrs.get('total')} but the demos hold {total} samples")
         report.facts["samples"] = total
         _check_filter_keys(f, demos, report)
-        drifts = [_replay(env, data[name]) for name in demos[:replay_demos]]
-        report.facts["replay drift"] = ", ".join(f"{d:.1e}" for d in drifts)
-        for name, drift in zip(demos, drifts):
+        # replay the first demos without defects: a defect (a NaN action, a wrong shape) is reported already
+        drifts = {name: _replay(env, data[name]) for name in readable[:replay_demos]}
+        report.facts["replay drift"] = ", ".join(f"{n} {d:.1e}" for n, d in drifts.items()) or "none replayed"
+        for name, drift in drifts.items():
             if drift > REPLAY_TOLERANCE:
                 report.defects.append(f"{name}: replaying its actions drifts {drift:.2e} from its states (> {REPLAY_TOLERANCE})")
         env.close()
     return report
+
+
+def _non_finite(ds) -> int:
+    """How many entries of a floating-point dataset are NaN or infinite (0 for others)."""
+    if ds.dtype.kind != "f":
+        return 0
+    return int(np.size(ds) - np.count_nonzero(np.isfinite(ds[()])))
 
 
 def _check_demo(group, name, spec, action_dim, state_dim, defects) -> int:
@@ -113,12 +129,19 @@ def _check_demo(group, name, spec, action_dim, state_dim, defects) -> int:
     for attr in ("num_samples", "model_file"):
         if attr not in group.attrs:
             defects.append(f"{name}: missing attribute {attr}")
+    if T == 0:
+        defects.append(f"{name}: holds no samples")
     expected = {"actions": (T, action_dim), "rewards": (T,), "dones": (T,), "states": (T, state_dim)}
+    if "executed_actions" in group:
+        expected["executed_actions"] = (T, action_dim)
     for key, shape in expected.items():
         if key not in group:
             defects.append(f"{name}: missing {key}")
-        elif group[key].shape != shape:
+            continue
+        if group[key].shape != shape:
             defects.append(f"{name}/{key}: shape {group[key].shape}, expected {shape}")
+        if bad := _non_finite(group[key]):
+            defects.append(f"{name}/{key}: {bad} non-finite (NaN or inf) entries")
     for which in ("obs", "next_obs"):
         if which not in group:
             defects.append(f"{name}: missing {which}/")
@@ -133,6 +156,8 @@ def _check_demo(group, name, spec, action_dim, state_dim, defects) -> int:
                 defects.append(f"{name}/{which}/{key}: shape {ds.shape}, expected {(T,) + value.shape}")
             if ds.dtype != value.dtype:
                 defects.append(f"{name}/{which}/{key}: dtype {ds.dtype}, expected {value.dtype}")
+            elif bad := _non_finite(ds):
+                defects.append(f"{name}/{which}/{key}: {bad} non-finite (NaN or inf) entries")
     return max(T, 0)
 
 
