@@ -222,6 +222,10 @@ def test_records_are_written_atomically_and_checked(tmp_path):
     foreign.write_text(json.dumps({"hello": 1}))
     with pytest.raises(records.RecordError, match="not an mv_bench run record"):
         records.load_records(str(tmp_path / "runs"))
+    newer = dict(back, schema="mv_bench.run_record/2")
+    foreign.write_text(json.dumps(newer))
+    with pytest.raises(records.RecordError, match="schema mv_bench.run_record/2, which this mv_bench"):
+        records.load_records(str(tmp_path / "runs"))
     foreign.write_text("{")
     with pytest.raises(records.RecordError, match="not a readable run record"):
         records.load_records(str(tmp_path / "runs"))

@@ -132,7 +132,12 @@ def read_record(path: str) -> dict:
             record = json.load(f)
     except (OSError, ValueError) as err:
         raise RecordError(f"{path}: not a readable run record ({err})") from None
-    if not isinstance(record, dict) or record.get("schema") != SCHEMA or record.get("kind") not in KINDS:
+    schema = record.get("schema") if isinstance(record, dict) else None
+    family = str(schema).rpartition("/")[0]
+    if family == SCHEMA.rpartition("/")[0] and schema != SCHEMA:
+        raise RecordError(f"{path}: a run record of schema {schema}, which this mv_bench (schema {SCHEMA}) cannot read; "
+                          "read it with the mv_bench that wrote it")
+    if schema != SCHEMA or record.get("kind") not in KINDS:
         raise RecordError(f"{path}: not an mv_bench run record (schema {SCHEMA})")
     return record
 
