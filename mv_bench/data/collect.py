@@ -107,6 +107,9 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
                 else:
                     failures += 1
                 bar.set_postfix(failed=failures)
+    except BaseException:
+        writer.remove_if_empty()  # stopped before its first demo: nothing to resume
+        raise
     finally:
         bar.close()
         if pool is not None:

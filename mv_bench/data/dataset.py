@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -162,10 +163,32 @@ class DatasetWriter:
 
     def add(self, attempt: int, episode: dict) -> None:
         """Write one successful episode (``mv_bench.experts.run_episode``'s record),
-        identified by its attempt index."""
-        with atomic_path(os.path.join(self.parts, f"demo_{attempt:07d}.hdf5")) as tmp:
-            with h5py.File(tmp, "w") as f:
-                _write_demo(f.create_group("demo"), episode)
+        identified by its attempt index. The demo's HDF5 file is made in memory and then
+        written as plain bytes, so a full disk is an OSError of that write (the part is not
+        kept, the earlier ones are), never a half-closed HDF5 file; it is raised as a
+        :class:`DatasetError`."""
+        image = io.BytesIO()
+        with h5py.File(image, "w") as f:
+            _write_demo(f.create_group("demo"), episode)
+        path = os.path.join(self.parts, f"demo_{attempt:07d}.hdf5")
+        try:
+            with atomic_path(path) as tmp:
+                with open(tmp, "wb") as out:
+                    out.write(image.getbuffer())
+        except OSError as err:
+            raise DatasetError(f"{path}: cannot write the demo ({err.strerror or err}); the {len(self.done_attempts())} "
+                               f"demos before it are kept in {self.parts} for --resume") from None
+
+    def _check_space(self, parts: list) -> None:
+        """:class:`DatasetError` unless the output's folder has room for the merged file
+        (the parts' size, and the existing file's when appending, plus 10 %): HDF5 must
+        never meet a full disk mid-write. The parts stay for ``--resume``."""
+        need = sum(os.path.getsize(p) for p in parts) + (os.path.getsize(self.out) if self.append else 0)
+        need = int(need * 1.1) + (1 << 20)
+        free = _free_bytes(os.path.dirname(os.path.abspath(self.out)))
+        if free < need:
+            raise DatasetError(f"{self.out}: not enough disk space to merge {len(parts)} demos ({need / 2**20:.1f} MB "
+                               f"needed, {free / 2**20:.1f} MB free); they are kept in {self.parts} for --resume")
 
     def finalize(self, seed: int, counts=DEMO_COUNTS, extra_attrs=None) -> int:
         """Merge the parts into ``out`` (atomically), with filter keys; remove the parts.
@@ -173,6 +196,7 @@ class DatasetWriter:
         parts = sorted(glob.glob(os.path.join(self.parts, "demo_*.hdf5")))
         if not parts:
             raise DatasetError(f"no demos in {self.parts}")
+        self._check_space(parts)
         with atomic_path(self.out) as tmp:
             if self.append:
                 shutil.copyfile(self.out, tmp)
@@ -193,6 +217,11 @@ class DatasetWriter:
                     mask.create_dataset(key, data=np.array(demos, dtype="S"))
         shutil.rmtree(self.parts)
         return len(names)
+
+
+def _free_bytes(folder: str) -> int:
+    stat = os.statvfs(folder)
+    return stat.f_bavail * stat.f_frsize
 
 
 def _digest(*arrays) -> str:

@@ -78,8 +78,17 @@ def check_dataset_keys(dataset: str, demos, obs_keys) -> None:
                 raise TrainError(f"dataset {dataset} has no actions in data/{demo}")
 
 
+def _read(dataset: str, group, key: str, demo: str) -> np.ndarray:
+    try:
+        return group[key][()]
+    except OSError as err:  # a truncated or corrupt file
+        raise TrainError(f"dataset {dataset}: data/{demo}/{key} cannot be read ({str(err).splitlines()[0]})") from None
+
+
 def load_split(dataset: str, demos, obs_keys) -> dict:
-    """{"obs": {key: tensor (N, ...)}, "actions": float tensor (N, A)}, raw dataset dtypes."""
+    """{"obs": {key: tensor (N, ...)}, "actions": float tensor (N, A)}, raw dataset dtypes;
+    :class:`TrainError` for a demo with no samples, a non-finite value or data that cannot
+    be read."""
     import h5py
     import torch
 
@@ -88,9 +97,18 @@ def load_split(dataset: str, demos, obs_keys) -> dict:
     with h5py.File(dataset, "r") as f:
         for demo in demos:
             group = f["data"][demo]
+            arrays = {f"obs/{k}": _read(dataset, group["obs"], k, demo) for k in obs_keys}
+            arrays["actions"] = _read(dataset, group, "actions", demo)
+            for name, array in arrays.items():
+                if len(array) == 0:
+                    raise TrainError(f"dataset {dataset}: data/{demo} holds no samples")
+                if array.dtype.kind == "f" and not np.isfinite(array).all():
+                    raise TrainError(f"dataset {dataset}: data/{demo}/{name} has "
+                                     f"{array.size - np.count_nonzero(np.isfinite(array))} non-finite (NaN or inf) "
+                                     "entries (mv-bench validate lists every defect)")
             for k in obs_keys:
-                obs[k].append(group["obs"][k][()])
-            actions.append(group["actions"][()])
+                obs[k].append(arrays[f"obs/{k}"])
+            actions.append(arrays["actions"])
     return {
         "obs": {k: torch.from_numpy(np.concatenate(v)) for k, v in obs.items()},
         "actions": torch.from_numpy(np.concatenate(actions).astype(np.float32)),
