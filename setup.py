@@ -16,6 +16,9 @@ PINNED = [
 # The optional Ray backend of ``mv-bench run`` (``pip install -e .[ray]``), pinned to the
 # release its tests ran on.
 RAY = ["ray==2.61.0"]
+# ``mv-bench export --format lerobot``: parquet and MP4 writing, pinned to the releases its
+# output was checked with by LeRobot 0.7.1 (which itself asks for av 15 and pyarrow >= 21).
+EXPORT = ["pyarrow==21.0.0", "av==15.1.0"]
 
 setup(
     name="mv_bench",
@@ -31,7 +34,7 @@ setup(
             "tasks/assets/*.xml",
         ]
     },
-    install_requires=PINNED + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
+    install_requires=PINNED + EXPORT + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
         "test": ["pytest"],
         "ray": RAY,

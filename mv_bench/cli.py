@@ -9,6 +9,7 @@
     mv-bench render-views [--tasks ...] [--yaws ...] [--out DIR]
     mv-bench collect --task door --view multiview --episodes 200 --out data/door_multiview.hdf5 --workers 2 --seed 0
     mv-bench validate DATASET
+    mv-bench export DATASET --format lerobot --out DIR [--repo-id NAME]   # or --suite SUITE.json
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 [--seed 0] [--output DIR]
     mv-bench teleop --task door --view multiview --out data/door_teleop.hdf5 [--device keyboard]
 
@@ -223,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``mv-bench`` parser: every command sets ``handler``, a function of the parsed
     arguments that returns the exit code."""
     from mv_bench.analysis import features
+    from mv_bench import export
     from mv_bench.benchmark import report, runner, score
     from mv_bench.training.train import add_arguments as add_train_arguments
 
@@ -245,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="docs/views", help="output folder")
     p.set_defaults(handler=_render_views)
     _add_data_commands(sub)
+    p = sub.add_parser("export", help="write a dataset (or a suite's datasets) in LeRobot's v3.0 format")
+    export.add_arguments(p)
+    p.set_defaults(handler=export.run)
     p = sub.add_parser("train", help="train the paper's BC policy (5-member ensemble, early stopping)")
     add_train_arguments(p)
     p.set_defaults(handler=_train)
