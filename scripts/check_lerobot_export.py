@@ -67,6 +67,10 @@ def main():
           f"fps {ds.fps}, video backend {ds.video_backend if hasattr(ds, 'video_backend') else ds._video_backend}")
     print(f"features: {sorted(ds.features)}")
     print(f"tasks: {list(ds.meta.tasks.index)}; camera keys: {ds.meta.camera_keys}")
+    stats = ds.meta.stats
+    assert np.shape(stats["observation.images.basecam"]["mean"]) == (3, 1, 1), "image stats are not per channel"
+    assert np.shape(stats["observation.state"]["std"]) == tuple(ds.features["observation.state"]["shape"])
+    assert np.shape(stats["action"]["q99"]) == tuple(ds.features["action"]["shape"])
     loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=False, num_workers=0)
 
     want = {k: [] for k in ("image", "depth", "state", "action", "reward", "done", "episode_index", "frame_index",

@@ -425,10 +425,9 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
     stats = {}
     for key, acc in running.items():
         result = acc.result()
-        if key == IMAGE_KEY:
-            result = S.as_image_stats(result, 255.0)
-        elif key == DEPTH_KEY:
-            result = S.as_image_stats(result)
+        if key in (IMAGE_KEY, DEPTH_KEY):  # LeRobot counts an image feature's frames, not pixels
+            result = S.as_image_stats(result, 255.0 if key == IMAGE_KEY else 1.0)
+            result["count"] = np.array([total])
         stats[key] = S.to_json(result)
     info = {
         "codebase_version": CODEBASE_VERSION,
