@@ -318,7 +318,7 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
 
     data_files, video_files = _Rolling(DATA_FILE_MB), _Rolling(VIDEO_FILE_MB)
     writer = video = None
-    episodes_writer = None
+    episodes_writer = _EpisodeRows(os.path.join(root, EPISODES_PATH))
     index = 0
     K = camera.get("intrinsics")
     T_base_camera = np.asarray(camera.get("T_base_camera", np.eye(4)), dtype=np.float64)
@@ -351,7 +351,7 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
             if writer is None:
                 path = os.path.join(root, DATA_PATH.format(chunk_index=data_files.chunk, file_index=data_files.file))
                 os.makedirs(os.path.dirname(path), exist_ok=True)
-                writer = pq.ParquetWriter(path, schema)
+                writer = pq.ParquetWriter(path, schema, use_dictionary=False, compression="zstd")
             writer.write_table(_frame_table(schema, columns))
             # video: the episode's frames after the file's earlier ones
             if video is not None and video.size_bytes() >= video_files.limit:
@@ -410,15 +410,14 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
                 "mv_bench/depth_near": float(camera.get("depth_near", float("nan"))),
                 "mv_bench/depth_far": float(camera.get("depth_far", float("nan"))),
             })
-            episodes_writer = _append_episode(episodes_writer, os.path.join(root, EPISODES_PATH), row)
+            episodes_writer.append(row)
             index += T
     finally:
         if writer is not None:
             writer.close()
         if video is not None:
             video.close()
-        if episodes_writer is not None:
-            episodes_writer.close()
+        episodes_writer.close()
 
     features[IMAGE_KEY]["info"] = probe(os.path.join(root, VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=0,
                                                                             file_index=0)))
@@ -453,16 +452,36 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
     return {"episodes": len(demos), "frames": total, "image_error_bound": RGB_ROUND_TRIP_ERROR}
 
 
-def _append_episode(writer, path, row):
-    """Append one episode's row to ``meta/episodes`` (one row group per episode)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+class _EpisodeRows:
+    """``meta/episodes`` rows, written ``batch`` at a time (one row group each), so that
+    memory holds at most ``batch`` episodes' metadata."""
 
-    table = pa.Table.from_pylist([row])
-    if writer is None:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        writer = pq.ParquetWriter(path, table.schema)
-    else:
-        table = table.cast(writer.schema)
-    writer.write_table(table)
-    return writer
+    def __init__(self, path: str, batch: int = 256):
+        self.path, self.batch = path, batch
+        self.rows, self.writer = [], None
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        if len(self.rows) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if not self.rows:
+            return
+        table = pa.Table.from_pylist(self.rows)
+        if self.writer is None:
+            os.makedirs(os.path.dirname(self.path), exist_ok=True)
+            self.writer = pq.ParquetWriter(self.path, table.schema)
+        else:
+            table = table.cast(self.writer.schema)
+        self.writer.write_table(table)
+        self.rows = []
+
+    def close(self) -> None:
+        self.flush()
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None

@@ -152,8 +152,8 @@ def exact_stats(rows: np.ndarray) -> dict:
     values = np.asarray(rows, dtype=np.float64)
     out = {"min": values.min(axis=0), "max": values.max(axis=0), "mean": values.mean(axis=0),
            "std": values.std(axis=0), "count": np.array([len(values)], dtype=np.int64)}
-    for key, q in zip(QUANTILE_KEYS, QUANTILES):
-        out[key] = np.quantile(values, q, axis=0)
+    for key, value in zip(QUANTILE_KEYS, np.quantile(values, QUANTILES, axis=0)):
+        out[key] = value
     return out
 
 

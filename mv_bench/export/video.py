@@ -21,7 +21,7 @@ CODEC_NAME = "h264"
 PIX_FMT = "yuv444p"
 GOP = 2
 #: x264 speed preset: at CRF 0 every preset is lossless, slower ones only make smaller files
-PRESET = "veryfast"
+PRESET = "ultrafast"
 #: the largest per-channel difference, in 0..255 units, between a frame and its decoding
 RGB_ROUND_TRIP_ERROR = 3
 
