@@ -259,3 +259,23 @@ def test_suite_export_writes_each_collected_dataset(door, tmp_path, capsys):
     assert sorted(os.listdir(out)) == ["door_fixed", "door_multiview"]
     for name in os.listdir(out):
         assert _json(str(out / name), "info.json")["total_episodes"] == DEMOS
+
+
+def test_files_roll_over_past_their_size_limit_and_episodes_point_into_them(door, tmp_path, monkeypatch):
+    import mv_bench.export.lerobot as lerobot
+
+    dataset, _, _, hdf5 = door
+    monkeypatch.setattr(lerobot, "DATA_FILE_MB", 1e-6)  # every episode starts a new file
+    monkeypatch.setattr(lerobot, "VIDEO_FILE_MB", 1e-6)
+    out = str(tmp_path / "rolled")
+    export_lerobot(dataset, out, progress=False)
+    starts = np.cumsum([0] + hdf5["lengths"])
+    for e, row in enumerate(_episodes(out)):
+        assert (row["data/chunk_index"], row["data/file_index"]) == (0, e)
+        assert row[f"videos/{IMAGE_KEY}/file_index"] == e and row[f"videos/{IMAGE_KEY}/from_timestamp"] == 0.0
+        assert row[f"videos/{IMAGE_KEY}/to_timestamp"] == pytest.approx(hdf5["lengths"][e] / 10)
+        table = pq.read_table(os.path.join(out, f"data/chunk-000/file-{e:03d}.parquet"))
+        assert table.column("index").to_pylist() == list(range(starts[e], starts[e + 1]))
+        frames = read_frames(os.path.join(out, f"videos/{IMAGE_KEY}/chunk-000/file-{e:03d}.mp4"))
+        error = np.abs(frames.astype(int) - hdf5["image"][starts[e]:starts[e + 1]].astype(int))
+        assert error.max() <= RGB_ROUND_TRIP_ERROR

@@ -217,8 +217,8 @@ def _frame_table(schema, columns: dict):
 class _Rolling:
     """Chunk/file indices of a sequence of files that roll over at ``limit_mb``."""
 
-    def __init__(self, limit_mb: int):
-        self.limit = limit_mb * 1024 * 1024
+    def __init__(self, limit_mb: float):
+        self.limit = int(limit_mb * 1024 * 1024)
         self.chunk, self.file = 0, 0
 
     def advance(self):
@@ -316,7 +316,7 @@ def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
         "task_index": S.RunningStats([0.0], [1.0], bins=1),
     }
 
-    data_files, video_files = _Rolling(DATA_FILE_MB), _Rolling(VIDEO_FILE_MB)
+    data_files, video_files = _Rolling(DATA_FILE_MB), _Rolling(VIDEO_FILE_MB)  # read here: tests lower them
     writer = video = None
     episodes_writer = _EpisodeRows(os.path.join(root, EPISODES_PATH))
     index = 0
