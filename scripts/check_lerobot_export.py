@@ -24,7 +24,8 @@ STATE = ("robot0_base_to_eef_pos", "robot0_base_to_eef_quat", "robot0_gripper_qp
 
 
 def expected_frames(path):
-    """Per frame of the HDF5, in export order: what each LeRobot feature must hold."""
+    """Per demo of the HDF5, in export order: its name, the fps, its base pose, and per frame
+    what each LeRobot feature must hold."""
     with h5py.File(path, "r") as f:
         demos = sorted((k for k in f["data"] if k.startswith("demo_")), key=lambda k: int(k[5:]))
         fps = json.loads(f["data"].attrs["env_args"])["env_kwargs"]["control_freq"]
@@ -33,13 +34,15 @@ def expected_frames(path):
             d = f["data"][name]
             T = d["actions"].shape[0]
             state = np.concatenate([d["obs"][k][:].astype(np.float32) for k in STATE], axis=1)
-            yield name, fps, {
+            yield name, fps, d.attrs["base_pose"][:], {
                 "image": d["obs/basecam_image"][:],
                 "depth": d["obs/basecam_depth"][:],
                 "state": state,
                 "action": d["actions"][:].astype(np.float32),
                 "reward": d["rewards"][:].astype(np.float32),
                 "done": d["dones"][:].astype(bool),
+                "success": np.arange(T) == T - 1,
+                "task_index": np.zeros(T, dtype=np.int64),
                 "episode_index": np.full(T, e),
                 "frame_index": np.arange(T),
                 "index": np.arange(index, index + T),
@@ -67,16 +70,20 @@ def main():
           f"fps {ds.fps}, video backend {ds.video_backend if hasattr(ds, 'video_backend') else ds._video_backend}")
     print(f"features: {sorted(ds.features)}")
     print(f"tasks: {list(ds.meta.tasks.index)}; camera keys: {ds.meta.camera_keys}")
+    (task,) = list(ds.meta.tasks.index)
     stats = ds.meta.stats
     assert np.shape(stats["observation.images.basecam"]["mean"]) == (3, 1, 1), "image stats are not per channel"
     assert np.shape(stats["observation.state"]["std"]) == tuple(ds.features["observation.state"]["shape"])
     assert np.shape(stats["action"]["q99"]) == tuple(ds.features["action"]["shape"])
     loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=False, num_workers=0)
 
-    want = {k: [] for k in ("image", "depth", "state", "action", "reward", "done", "episode_index", "frame_index",
-                            "index", "timestamp")}
+    want = {k: [] for k in ("image", "depth", "state", "action", "reward", "done", "success", "task_index",
+                            "episode_index", "frame_index", "index", "timestamp")}
     episodes, fps = 0, None
-    for _, fps, frames in expected_frames(args.hdf5):
+    for name, fps, base_pose, frames in expected_frames(args.hdf5):
+        row = ds.meta.episodes[episodes]
+        assert row["mv_bench/demo"] == name and np.array_equal(row["mv_bench/base_pose"], base_pose), name
+        assert row["length"] == len(frames["index"]), name
         episodes += 1
         for k, v in frames.items():
             want[k].append(v)
@@ -102,6 +109,8 @@ def main():
             "action": want["action"][sl],
             "next.reward": want["reward"][sl],
             "next.done": want["done"][sl],
+            "next.success": want["success"][sl],
+            "task_index": want["task_index"][sl],
             "episode_index": want["episode_index"][sl],
             "frame_index": want["frame_index"][sl],
             "index": want["index"][sl],
@@ -111,12 +120,12 @@ def main():
             got = batch[key].numpy()
             assert got.shape == value.shape and np.array_equal(got, value), \
                 f"{key} differs at frames {seen}..{seen + n}: {got.shape} vs {value.shape}"
-        assert batch["task"] == ["open the door"] * n or len(set(batch["task"])) == 1, batch["task"][:3]
+        assert list(batch["task"]) == [task] * n, batch["task"][:3]
         seen += n
     assert seen == total, f"the DataLoader gave {seen} of {total} frames"
     assert worst_image <= IMAGE_ERROR, f"an image differs by {worst_image} > {IMAGE_ERROR}"
     print(f"OK: {seen} frames of {episodes} episodes through a DataLoader; images within {worst_image}/255 "
-          f"(mean {image_sum / seen:.3f}), depth, state, action, reward, done, indices and timestamps equal")
+          f"(mean {image_sum / seen:.3f}), depth, state, action, reward, done, success, task, indices and timestamps equal")
     return 0
 
 
