@@ -50,6 +50,9 @@ import shutil
 
 import h5py
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
 
 from mv_bench.export import stats as S
 from mv_bench.export.video import RGB_ROUND_TRIP_ERROR, VideoWriter, probe
@@ -166,8 +169,6 @@ def _hf_feature(ft: dict) -> dict:
 
 
 def _data_schema(features: dict):
-    import pyarrow as pa
-
     arrow = {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_()}
     fields = []
     for key, ft in features.items():
@@ -190,8 +191,6 @@ def _data_schema(features: dict):
 def _nested(array: np.ndarray):
     """(N, ...) array -> nested arrow lists (N rows of ndim-1 levels), without copying rows
     into Python."""
-    import pyarrow as pa
-
     out = pa.array(np.ascontiguousarray(array).reshape(-1))
     for size in reversed(array.shape[1:]):
         count = len(out) // size
@@ -200,8 +199,6 @@ def _nested(array: np.ndarray):
 
 
 def _frame_table(schema, columns: dict):
-    import pyarrow as pa
-
     arrays = []
     for field in schema:
         value = columns[field.name]
@@ -230,9 +227,6 @@ class _Rolling:
 def _write_tasks(path: str, tasks: list) -> None:
     """``meta/tasks.parquet`` as pandas writes a frame indexed by ``task`` (LeRobot reads it
     with pandas), without needing pandas."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     pandas_meta = {
         "index_columns": ["task"],
         "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object",
@@ -257,9 +251,6 @@ def _world_from_base(base_pose) -> np.ndarray:
 def export_lerobot(dataset: str, out: str, repo_id: str | None = None, progress: bool = True) -> dict:
     """Write ``dataset`` (an mv_bench HDF5 file) as a LeRobot v3.0 dataset in the new
     folder ``out``. Returns a summary: ``episodes``, ``frames``, ``out``, ``repo_id``."""
-    import pyarrow.parquet as pq
-    from tqdm import tqdm
-
     out = os.path.abspath(out)
     if os.path.exists(out):
         raise ExportError(f"{out} exists; choose another --out or remove it")
@@ -272,7 +263,7 @@ def export_lerobot(dataset: str, out: str, repo_id: str | None = None, progress:
         f.close()
         raise ExportError(f"--out {out}: cannot write there ({err.strerror or err})") from None
     try:
-        summary = _export(f, demos, env_args, mv_meta, tmp, progress, tqdm, pq)
+        summary = _export(f, demos, env_args, mv_meta, tmp, progress)
         if os.path.exists(out):
             raise ExportError(f"{out} appeared during the export; the export is left in {tmp}")
         os.rename(tmp, out)
@@ -286,7 +277,7 @@ def export_lerobot(dataset: str, out: str, repo_id: str | None = None, progress:
     return summary
 
 
-def _export(f, demos, env_args, mv_meta, root, progress, tqdm, pq) -> dict:
+def _export(f, demos, env_args, mv_meta, root, progress) -> dict:
     camera = mv_meta.get("camera", {})
     env_kwargs = env_args.get("env_kwargs", {})
     fps = int(env_kwargs.get("control_freq", 10))
@@ -466,9 +457,6 @@ class _EpisodeRows:
             self.flush()
 
     def flush(self) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
         if not self.rows:
             return
         table = pa.Table.from_pylist(self.rows)
