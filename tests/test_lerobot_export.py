@@ -79,6 +79,7 @@ def test_every_file_exists_with_the_v3_layout_and_schema(door):
     video = ft[IMAGE_KEY]["info"]
     assert (video["video.codec"], video["video.pix_fmt"], video["video.fps"]) == ("h264", "yuv444p", 10)
     assert (video["video.height"], video["video.width"], video["has_audio"]) == (48, 64, False)
+    assert video["is_depth_map"] is False
     assert ft[DEPTH_KEY] == {"dtype": "float32", "shape": [48, 64, 1], "names": ["height", "width", "channels"]}
     assert ft[STATE_KEY]["shape"] == [13] and len(ft[STATE_KEY]["names"]) == 13
     assert ft[STATE_KEY]["names"][:4] == ["eef_pos_x", "eef_pos_y", "eef_pos_z", "eef_quat_x"]

@@ -84,18 +84,22 @@ def read_frames(path: str) -> np.ndarray:
 
 
 def probe(path: str) -> dict:
-    """The stream facts that LeRobot records under a video feature's ``info``."""
+    """The stream facts LeRobot records under a video feature's ``info`` (as its
+    ``get_video_info`` reads them), and the encoder settings under its ``video.<field>``
+    names."""
     import av
 
     with av.open(path) as container:
         stream = container.streams.video[0]
-        return {
+        rate = float(stream.base_rate)
+        info = {
             "video.height": stream.height,
             "video.width": stream.width,
-            "video.codec": stream.codec_context.name,
+            "video.codec": stream.codec.canonical_name,
             "video.pix_fmt": stream.pix_fmt,
-            "video.is_depth_map": False,
-            "video.fps": int(round(stream.average_rate or stream.guessed_rate)),
+            "video.fps": int(rate) if rate.is_integer() else rate,
             "video.channels": 3,
             "has_audio": any(s.type == "audio" for s in container.streams),
         }
+    info.update({"video.g": GOP, "video.crf": 0, "video.preset": PRESET, "is_depth_map": False})
+    return info
