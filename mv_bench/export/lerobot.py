@@ -74,8 +74,8 @@ ACTION_KEY = "action"
 STATE_PARTS = (
     ("robot0_base_to_eef_pos", ("eef_pos_x", "eef_pos_y", "eef_pos_z")),
     ("robot0_base_to_eef_quat", ("eef_quat_x", "eef_quat_y", "eef_quat_z", "eef_quat_w")),
-    ("robot0_gripper_qpos_history", ("finger_left_t0", "finger_right_t0", "finger_left_t-1",
-                                     "finger_right_t-1", "finger_left_t-2", "finger_right_t-2")),
+    ("robot0_gripper_qpos_history", ("finger1_t0", "finger2_t0", "finger1_t-1", "finger2_t-1",
+                                     "finger1_t-2", "finger2_t-2")),  # the gripper's two finger joints
 )
 #: action axis names by action size: OSC_POSE deltas in the base frame (metres and radians,
 #: scaled to [-1, 1]) then the gripper (-1 open, +1 closed); OSC_POSITION without rotation
