@@ -24,9 +24,11 @@ test: $(VENV)/.installed
 
 ## bench: the speed benchmarks (env steps against stock robosuite and against the floor of
 ## physics plus rendering; the render settings and meshes; evaluation, 1 vs 2 workers; the
-## batched ensemble's training against five separate networks)
+## batched ensemble's training against five separate networks; the LeRobot export against
+## collection)
 bench: $(VENV)/.installed
 	$(PY) benchmarks/step_throughput.py
 	$(PY) benchmarks/render_speed.py --quick
 	$(PY) benchmarks/eval_throughput.py
 	$(PY) benchmarks/train_throughput.py
+	$(PY) benchmarks/export_throughput.py

@@ -6,8 +6,9 @@ Collects ``--episodes`` expert demos of the task (one worker) and times it: the 
 cost per demo step. Then exports, each in a fresh process (the figures include its start
 and imports), the collected dataset and, given ``--dataset``, that one too (e.g. 200 demos
 of the same task and view), and prints each export's wall time, its peak resident memory
-(the process's maxrss) and the ratio of the export time to the time collecting that many
-demo steps takes at the measured rate. The default run is small (5 demos).
+(the process's VmHWM) and the ratio of the export time to the time collecting that many
+demo steps takes at the measured rate. The default run is small (5 demos); so few demos make
+the collection rate include the env's construction, and the ratio pessimistic.
 """
 import argparse
 import os
