@@ -7,8 +7,10 @@ cost per demo step. Then exports, each in a fresh process (the figures include i
 and imports), the collected dataset and, given ``--dataset``, that one too (e.g. 200 demos
 of the same task and view), and prints each export's wall time, its peak resident memory
 (the process's VmHWM) and the ratio of the export time to the time collecting that many
-demo steps takes at the measured rate. The default run is small (5 demos); so few demos make
-the collection rate include the env's construction, and the ratio pessimistic.
+demo steps takes at the measured rate. The default run is small (5 demos). So few demos
+spread the env's construction over few steps: a slower collection rate, so a flattering ratio
+for a large ``--dataset`` (measure with ``--episodes 40`` or more); the small export's own
+ratio is mostly process start.
 """
 import argparse
 import os
