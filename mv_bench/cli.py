@@ -14,7 +14,9 @@
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 [--seed 0] [--output DIR]
     mv-bench teleop --task door --view multiview --out data/door_teleop.hdf5 [--device keyboard]
 
-Bad input (an unknown task, a bad value) gets a one-line error and exit code 2.
+Bad input (an unknown task, a bad value, a damaged file, a full disk) gets a one-line
+error and exit code 2. An unexpected error (a bug) gets one line and exit code 1;
+``mv-bench --debug COMMAND ...`` shows its traceback.
 """
 from __future__ import annotations
 
@@ -230,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mv_bench.training.train import add_arguments as add_train_arguments
 
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback of an unexpected error")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
                                ("report", report, "leaderboard, plots and results/index.html from the run records"),
@@ -268,11 +271,26 @@ def main(argv=None) -> int:
 
     # the commands that build robomimic policies (train, eval, analyze-features) make the
     # robomimic adaptations themselves (mv_bench.compat.apply): the others stay light
+    from mv_bench.training.policy import CheckpointError
+
     try:
         return args.handler(args)
-    except (UnknownTaskError, NoExpertError, BadArgument, DatasetError) as err:
+    except (UnknownTaskError, NoExpertError, BadArgument, DatasetError, CheckpointError) as err:
         print(f"mv-bench: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # a disk that is full, a folder that cannot be written
+        if args.debug:
+            raise
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"mv-bench: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except Exception as err:  # noqa: BLE001  (a bug: one line here, the traceback with --debug)
+        if args.debug:
+            raise
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        print(f"mv-bench: internal error: {type(err).__name__}: {first} (run again with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -283,3 +283,30 @@ def test_a_training_killed_after_an_epoch_resumes_to_the_uninterrupted_weights(s
         for name, tensor in (ma[key].items() if isinstance(ma[key], dict) else [(key, ma[key])]):
             other = mb[key][name] if isinstance(mb[key], dict) else mb[key]
             assert torch.equal(tensor, other), name
+
+
+# --------------------------------------------------------------------------------------
+# outside code, and bugs
+# --------------------------------------------------------------------------------------
+def test_an_outside_policy_module_that_fails_on_import_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    (tmp_path / "typo.py").write_text("def make_policy(:\n")
+    (tmp_path / "raises.py").write_text("raise RuntimeError('no GPU here')\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for module, message in (("typo", "importing 'typo' failed (SyntaxError"),
+                            ("raises", "importing 'raises' failed (RuntimeError: no GPU here)")):
+        scored = cli(capsys, "eval", "--policy", f"{module}:make_policy", "--task", "door", "--view", "multiview",
+                     "--results", str(tmp_path / "results"), "--quiet")
+        assert_one_line_error(scored, message)
+
+
+def test_a_bug_is_one_line_without_debug_and_its_traceback_with_it(capsys, monkeypatch):
+    from mv_bench import cli as cli_module
+
+    def broken(args):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(cli_module, "_list_tasks", broken)
+    assert_one_line_error(cli(capsys, "tasks"), "internal error: ValueError: a bug", "--debug", code=1)
+    with pytest.raises(ValueError, match="a bug"):
+        cli_module.main(["--debug", "tasks"])

@@ -54,6 +54,9 @@ def policy_factory(spec: str):
         module = importlib.import_module(module_name)
     except ImportError as err:
         raise ScoreError(f"--policy {spec!r}: cannot import {module_name!r} ({err})") from None
+    except Exception as err:  # noqa: BLE001  (the module's own code failed: a SyntaxError, its own exception)
+        raise ScoreError(f"--policy {spec!r}: importing {module_name!r} failed ({type(err).__name__}: "
+                         f"{str(err).splitlines()[0] if str(err) else ''})") from None
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ScoreError(f"--policy {spec!r}: {module_name} has no callable {attr!r}")
