@@ -37,6 +37,12 @@ def atomic_path(path: str):
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as err:  # a full disk, say: the error names the file that was being replaced
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        if err.filename is None and err.errno is not None:
+            raise OSError(err.errno, err.strerror, path) from None
+        raise
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -62,11 +68,18 @@ def write_json(path: str, obj, indent: int = 1) -> None:
 
 
 def torch_save(obj, path: str) -> None:
-    """``torch.save(obj)`` to ``path`` atomically."""
+    """``torch.save(obj)`` to ``path`` atomically. The file is made in memory and written
+    as plain bytes, so a full disk is an ``OSError`` naming ``path`` (torch's own writer
+    would end in a RuntimeError from its zip container)."""
+    import io
+
     import torch
 
+    image = io.BytesIO()
+    torch.save(obj, image)
     with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
+        with open(tmp, "wb") as f:
+            f.write(image.getbuffer())
 
 
 def file_sha256(path: str) -> str:

@@ -202,6 +202,16 @@ def test_a_collection_onto_a_full_disk_stops_in_one_line_and_resumes_to_the_unin
     assert episode_digests(out) == episode_digests(whole)
 
 
+def test_a_training_onto_a_full_disk_stops_in_one_line_and_leaves_no_half_written_file(small, small_disk, capsys):
+    disk, _ = small_disk
+    out = disk / "policy"
+    trained = cli(capsys, "train", "--config", QUICK, "--dataset", small["dataset"], "--ensemble", "1", "--demos", "6",
+                  "--output", str(out), "--device", "cpu")
+    assert_one_line_error(trained, str(out), "No space left on device")
+    left = os.listdir(out)
+    assert "model_best.pth" not in left and not any(name.endswith(".tmp") for name in left)
+
+
 def test_a_merge_without_room_for_the_dataset_is_refused_before_it_writes(tmp_path, monkeypatch):
     writer = DatasetWriter(str(tmp_path / "d.hdf5"), {"env_name": "MVDoor", "camera": {}})
     episode = {"actions": np.zeros((2, 4)), "rewards": [0.0, 0.0], "dones": [0, 1], "states": np.zeros((2, 3)),
