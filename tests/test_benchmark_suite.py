@@ -445,6 +445,8 @@ def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, m
         monkeypatch.setattr(runner, "plan", plan_then(outcome))
         if outcome is None:
             assert main(args) == 0
+        elif isinstance(outcome, Exception):  # a bug: one line and exit 1 (its traceback with --debug)
+            assert main(args) == 1
         else:
             with pytest.raises(type(outcome)):
                 main(args)
