@@ -125,6 +125,7 @@ def test_a_view_sets_collection_uses_the_multiview_task_at_its_yaws(tmp_path, mo
         return collect_module.CollectReport(demos=episodes, attempts=episodes, failures=0, steps=1, seconds=1.0)
 
     monkeypatch.setattr(collect_module, "collect", fake_collect)
+    monkeypatch.setattr("mv_bench.data.dataset.episode_digests", lambda path: [])  # fake_collect writes no file
     paths = jobs.Paths(suite="t", work=str(tmp_path / "w"), results=str(tmp_path / "r"))
     fields = jobs.run_collect(_suite_jobs(tmp_path)["collect/door/sparse2"], paths, resume=False, progress=False)
     assert seen["view"] == "multiview" and seen["env_kwargs"] == {"base_yaws": (-0.59, 0.2)}
