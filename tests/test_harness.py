@@ -291,6 +291,18 @@ def test_verify_agrees_with_the_run_and_finds_a_changed_record(smoke_run, tmp_pa
     assert out.returncode == 1 and f"DISAGREE train   {train['job']}" in out.stdout
 
 
+def test_the_quick_reference_reproduces_here_from_its_committed_policies():
+    """results/reference/quick's records, re-made from its committed policies: a sample of
+    its evaluations, every train record's policy file and the first demo of each dataset
+    (the whole folder agrees too: its README says how long that takes)."""
+    reference = os.path.join(ROOT, "results", "reference", "quick")
+    out = mv_bench("verify", reference, "--sample", "2", "--demos", "1", "--quiet")
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    assert "0 disagree, 0 skipped" in out.stdout
+    assert [line.split()[1] for line in out.stdout.splitlines() if line.startswith("agree")] == [
+        "collect", "collect", "train", "train", "eval", "eval"]
+
+
 def test_verify_bad_input_is_one_line(tmp_path):
     out = mv_bench("verify", str(tmp_path))
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
