@@ -66,7 +66,7 @@ def test_layout_matches_robomimic(lift_dataset):
 def test_collected_demos_succeed_and_replay(lift_dataset):
     report = validate(lift_dataset, replay_demos=2)
     assert report.ok, report.text()
-    drifts = [float(x) for x in report.facts["replay drift"].split(",")]
+    drifts = [float(x.split()[-1]) for x in report.facts["replay drift"].split(",")]  # "demo_0 1.0e-07, ..."
     assert max(drifts) < 1e-5
 
 
