@@ -50,6 +50,7 @@ import concurrent.futures
 import contextlib
 import json
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -69,7 +70,7 @@ BACKENDS = ("local", "ray")
 # --------------------------------------------------------------------------------------
 # planning
 # --------------------------------------------------------------------------------------
-def stale_records(jobs: list, paths: Paths, finished: dict) -> dict:
+def stale_records(jobs: list, finished: dict) -> dict:
     """{job id: record} of the ``finished`` jobs ({job id: record}) whose record is stale:
     made by other code (its :func:`mv_bench.provenance.code_identity` is not this code's
     fingerprint), or depending on a job whose record is stale (its input will be made
@@ -112,7 +113,7 @@ def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False) -> t
     if finished and not resume:
         raise RunError(f"{os.path.join(paths.runs, paths.suite)} already holds {len(finished)} records of this suite; "
                        f"pass --resume to finish that run (finished jobs are skipped) or --results DIR for a new one")
-    stale = stale_records(jobs, paths, finished)
+    stale = stale_records(jobs, finished)
     if stale and not rerun_stale:
         raise RunError(_stale_error(stale, paths))
     finished = set(finished) - set(stale)
@@ -145,7 +146,7 @@ def supersede(stale: dict, paths: Paths) -> list:
     Returns the folders written to."""
     folders = []
     for job_id, record in stale.items():
-        identity = provenance.code_identity(record).replace(" ", "-").replace("(", "").replace(")", "")
+        identity = re.sub(r"[^\w.-]+", "-", provenance.code_identity(record)).strip("-")  # "commit-3f2a..-dirty"
         folder = os.path.join(paths.results, SUPERSEDED, identity)
         named = [*record.get("videos", {}).values(), *([record["policy_file"]] if record.get("policy_file") else [])]
         record_rel = os.path.relpath(records.record_path(paths.runs, paths.suite, job_id), paths.results)
