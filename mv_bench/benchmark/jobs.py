@@ -238,5 +238,5 @@ def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True)
                                time.perf_counter() - start, params=job.params, **fields)
 
 
-__all__ = ["Paths", "OBSERVATIONS", "execute", "collect_dataset", "evaluate_condition", "train_config", "train_progress",
-           "train_device"]
+__all__ = ["Paths", "OBSERVATIONS", "execute", "collect_dataset", "evaluate_condition", "train_config",
+           "train_progress", "train_device"]

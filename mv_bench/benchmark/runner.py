@@ -324,7 +324,8 @@ def add_arguments(parser) -> None:
                         help="override a suite key, e.g. --set train.init=conv1.npy (repeatable)")
     parser.add_argument("--resume", action="store_true", help="finish an earlier run: skip the jobs with records")
     parser.add_argument("--rerun-stale", action="store_true",
-                        help="with --resume: run again the jobs whose records other code made (kept in RESULTS/superseded)")
+                        help="with --resume: run again the jobs whose records other code made (the old records "
+                             "are kept in RESULTS/superseded)")
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="where jobs run (default local)")
     parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: start one)")
     parser.add_argument("--cpus", type=int, default=None, help="cores to use (default: all of this machine's)")

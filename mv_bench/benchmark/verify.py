@@ -72,8 +72,8 @@ def _made_by(record: dict) -> str:
     identity = provenance.code_identity(record)
     if identity == provenance.code()["code_fingerprint"]:
         return ""
-    return (f"; made by other code: {identity}, git {provenance.commit_text(record.get('git_commit'), record.get('git_dirty'))}"
-            f" (this is {provenance.code()['code_fingerprint']})")
+    commit = provenance.commit_text(record.get("git_commit"), record.get("git_dirty"))
+    return f"; made by other code: {identity}, git {commit} (this is {provenance.code()['code_fingerprint']})"
 
 
 def verify_collect(record: dict, demos: int, workers: int, progress: bool) -> Check:
