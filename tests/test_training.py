@@ -525,6 +525,11 @@ def test_a_damaged_foreign_or_other_task_checkpoint_is_a_one_line_refusal(traine
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr[-2000:]
         assert message in res.stderr
     assert not os.path.exists(tmp_path / "results" / "runs")  # no record of a refused evaluation
+    # in another view than its training view it is scored, and the record says where it was trained
+    from mv_bench.benchmark.score import score
+
+    record = score(good, "door", "fixed", name="door_m", episodes=1, results=str(tmp_path / "results"), progress=False)
+    assert record["train_view"] == "multiview" and record["eval_view"] == "fixed"
 
 
 def run_launcher(*args, timeout=300):

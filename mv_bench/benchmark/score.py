@@ -15,7 +15,9 @@ of the same name and condition is an error, never overwritten.
 The policy is given only the policy observations (``mv_bench.tasks.POLICY_KEYS``, the
 gymnasium wrapper's keys). ``--observations all`` gives it every key, privileged state
 included, for research: its record and its leaderboard row are marked ``privileged``.
-The record lists the keys the policy was given (``observation_keys``).
+The record lists the keys the policy was given (``observation_keys``). A checkpoint is
+refused when it was trained on another task; in another view it is scored (that is the
+benchmark's question), and its record's ``train_view`` names the view it was trained in.
 """
 from __future__ import annotations
 
@@ -100,17 +102,21 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
     if os.path.exists(path):
         raise ScoreError(f"{path} exists: policy {name!r} was scored on this condition; choose another --name")
     factory = policy_factory(spec)
+    train_view = None
     if spec.endswith(".pth"):  # load it once here: a damaged or another task's checkpoint is refused up front
         from mv_bench.training.policy import CheckpointError
 
         try:
-            factory().check_task(env_name(task))
+            probe = factory()
+            probe.check_task(env_name(task))
         except CheckpointError as err:
             raise ScoreError(str(err)) from None
+        # scored in another view than it was trained in, on purpose: the record says which
+        train_view = ((probe.ckpt.get("env_metadata") or {}).get("env_kwargs") or {}).get("view")
     start = time.perf_counter()
     settings = {"policy_source": spec, "task": task, "eval_view": view, "yaw_range": yaw_range, "episodes": episodes,
                 "env_seed": env_seed, "observations": observations}
-    fields = {"policy": name, "policy_source": spec, "train_view": None, "train_yaw_range": None, "demos": None,
+    fields = {"policy": name, "policy_source": spec, "train_view": train_view, "train_yaw_range": None, "demos": None,
               "seed": None, "eval_view": view, "yaw_range": list(yaw_range) if yaw_range is not None else None,
               "env_seed": env_seed}
     fields.update(evaluate_condition(factory, task, view, yaw_range, episodes, env_seed, workers, LANES, results,
