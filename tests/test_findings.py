@@ -311,6 +311,6 @@ def test_report_writes_findings_md_and_the_page_section(tmp_path, capsys):
             for p in f.parts:
                 for cell in FR.part_cells(p):
                     assert cell in text or cell.replace("_", "") in text.replace("_", ""), cell
-    assert report.run(argparse.Namespace(runs=runs, out=out, suite=None)) == 0
+    assert report.run(argparse.Namespace(runs=runs, out=out, suite=None, mixed_code=False)) == 0
     printed = capsys.readouterr().out
     assert "[synthetic] F1 π_m > π_f in T_m (Door, PickAndInsert): reproduced" in printed
