@@ -9,23 +9,29 @@ Scene (world frame W, metres; the nominal base stands near the world origin with
   * the insertion fixture, FIXED in the world: an orange 8 x 8 cm block, ``HOLE_DEPTH``
     = 4 cm tall, standing on the table with its round vertical hole's axis at ``HOLE_XY``
     = (0.64, 0.03). The hole goes down to the table top, which is its bottom (z = 0.78).
-    Its collision shape: a ring of ``HOLE_SEGMENTS`` = 24 boxes whose inner faces are
-    tangent to a circle of radius ``HOLE_RADIUS`` (the hole is the 24-gon with that
-    inscribed radius; its corners lie 0.13 mm further out), closed to the square block by
-    four frame boxes (28 collision boxes). Visually it is one box with a black disc on
-    top marking the hole;
+    Its collision shape: a bore, a ring of ``HOLE_SEGMENTS`` = 24 boxes whose inner faces
+    are tangent to a circle of radius ``HOLE_RADIUS`` (the bore is the 24-gon with that
+    inscribed radius; its corners lie 0.13 mm further out), from the hole's bottom to
+    ``CHAMFER`` = 4 mm below the fixture's top; above it a lead-in, a 45-degree chamfer
+    (24 inclined boxes) that widens the mouth to a radius of ``HOLE_RADIUS + CHAMFER``, as
+    the rim of a real insertion fixture is chamfered; a ring of 24 boxes around the
+    lead-in, and four frame boxes closing it all to the square block (collision
+    boxes, 76 in all). Visually it is one box with a black disc on top marking the mouth;
   * the peg: a blue cylinder, diameter 2 * ``PEG_RADIUS`` = 30.0 mm, length
     2 * ``PEG_HALF_LENGTH`` = 9 cm, ~76 g, standing upright on the table (free joint),
     its centre nominally at (0.49, 0.10, 0.825).
 
 Clearance: peg 30.0 mm, hole 30.8 mm (the 24-gon's inscribed circle): 0.8 mm diametral,
-0.4 mm radial. A rigid peg tilted by t fits (30.8 - 30 cos t) / sin t deep: 10.5 mm at 5
-degrees, 46 mm (more than the hole) at 1 degree. What the tests check: an aligned peg
-falls in under gravity and slides in under a 5-40 N push; a peg held upright 2-2.5 mm
-off centre rests on the rim under pushes up to 60 N (sinking < 0.5 mm, not shoved
-towards the hole); a peg held at 5 degrees wedges 1-2 cm deep; a scripted robot
-insertion succeeds, and the same script jams with the hand tilted 5 degrees or aimed 3 mm
-off centre.
+0.4 mm radial. A rigid peg tilted by t fits (30.8 - 30 cos t) / sin t deep into the bore:
+10.5 mm at 5 degrees, 46 mm (more than the hole) at 1 degree. The lead-in catches a peg
+whose bottom is off the axis by less than ``CHAMFER`` + 0.4 mm and slides it onto the
+axis; with the fixture's friction of 0.3 (below tan 45 deg = 1) a push down is enough.
+What the tests check: an aligned peg falls in under gravity and slides in under a 5-40 N
+push; a peg held upright 3-4 mm off centre is guided in by the lead-in under a 10-60 N
+push; one held upright 6-7 mm off centre (beyond the lead-in) rests on the rim under
+pushes up to 60 N (sinking < 0.5 mm, not shoved towards the hole); a peg held at 5
+degrees wedges in the bore; a scripted robot insertion succeeds, also aimed 3 mm off
+centre, and the same script jams with the hand tilted 5 degrees or aimed 6 mm off centre.
 
 Contacts (the hard part): robosuite's CylinderObject gives its geom a 1 mm margin, wider
 than the clearance, so the peg is a ``PegObject`` with margin 0; it also has condim 4
@@ -81,8 +87,12 @@ HOLE_RADIUS = 0.0154  # 30.8 mm hole
 HOLE_DEPTH = 0.04
 HOLE_SEGMENTS = 24
 BLOCK_HALF = 0.04  # the fixture block is 8 x 8 cm
-RING_OUTER = 0.027  # radial extent of the ring boxes (their outer faces)
-FRAME_INNER_HALF = 0.019  # half-side of the square opening of the frame boxes (< RING_OUTER / sqrt 2)
+#: the lead-in at the hole's mouth: a 45-degree chamfer CHAMFER deep and wide (the mouth's
+#: radius is HOLE_RADIUS + CHAMFER), and the thickness of the boxes that form it
+CHAMFER = 0.004
+CHAMFER_BACKING = 0.004
+RING_OUTER = 0.030  # radial extent of the ring boxes (their outer faces)
+FRAME_INNER_HALF = 0.0205  # half-side of the frame boxes' square opening (> the mouth, < RING_OUTER / sqrt 2)
 FIXTURE_FRICTION = "0.3 0.005 0.0001"
 CONTACT_SOLREF = "0.005 1"
 CONTACT_SOLIMP = "0.95 0.99 0.001"
@@ -224,33 +234,63 @@ class PegObject(CylinderObject):
         return template
 
 
+def _ring(body, name, inner, outer, z_lo, z_hi, common):
+    """HOLE_SEGMENTS boxes whose inner faces are tangent to the circle of radius ``inner``
+    about the hole axis (metres, fixture frame), reaching out to ``outer``, from height
+    ``z_lo`` to ``z_hi`` above the table top; wide enough to overlap their neighbours."""
+    half_t = outer * np.tan(np.pi / HOLE_SEGMENTS) + 0.0005
+    half_r, h = (outer - inner) / 2, (z_hi - z_lo) / 2
+    for k in range(HOLE_SEGMENTS):
+        a = 2 * np.pi * k / HOLE_SEGMENTS
+        c = inner + half_r
+        body.append(new_element(
+            "geom", name=f"{name}{k}", pos=f"{c * np.cos(a):.6f} {c * np.sin(a):.6f} {z_lo + h:.6f}",
+            quat=f"{np.cos(a / 2):.8f} 0 0 {np.sin(a / 2):.8f}", size=f"{half_r:.6f} {half_t:.6f} {h:.6f}", **common))
+
+
+def _chamfer(body, common):
+    """The lead-in: HOLE_SEGMENTS boxes, each with one face on the 45-degree cone from the
+    bore's radius HOLE_RADIUS at CHAMFER below the fixture's top to HOLE_RADIUS + CHAMFER at
+    the top (fixture frame, metres). Each box lies wholly behind its own face (outwards and
+    down), so the lead-in is the convex 24-sided funnel those faces bound."""
+    half_t = RING_OUTER * np.tan(np.pi / HOLE_SEGMENTS) + 0.0005
+    half_n = CHAMFER_BACKING / 2  # box half-thickness, normal to the face
+    half_s = CHAMFER * np.sqrt(2) / 2  # half the face's length down the slope
+    # face centre (radial, height), then the box centre half_n behind it
+    r = HOLE_RADIUS + CHAMFER / 2 + half_n / np.sqrt(2)
+    z = HOLE_DEPTH - CHAMFER / 2 - half_n / np.sqrt(2)
+    tilt = np.pi / 4  # about the tangent: the box's x axis goes outwards and down
+    for k in range(HOLE_SEGMENTS):
+        a = 2 * np.pi * k / HOLE_SEGMENTS
+        # yaw a about z, then tilt about the box's own y (the tangent)
+        q = (np.cos(a / 2) * np.cos(tilt / 2), -np.sin(a / 2) * np.sin(tilt / 2),
+             np.cos(a / 2) * np.sin(tilt / 2), np.sin(a / 2) * np.cos(tilt / 2))
+        body.append(new_element(
+            "geom", name=f"insert_chamfer{k}", pos=f"{r * np.cos(a):.6f} {r * np.sin(a):.6f} {z:.6f}",
+            quat=" ".join(f"{v:.8f}" for v in q), size=f"{half_n:.6f} {half_t:.6f} {half_s:.6f}", **common))
+
+
 def _fixture_body():
     """The insertion fixture, a static body whose frame is the hole axis at the table top."""
     body = new_body(name="insert_fixture", pos=f"{HOLE_XY[0]} {HOLE_XY[1]} {TABLE_TOP_Z}")
     h = HOLE_DEPTH / 2
     common = dict(type="box", group="0", friction=FIXTURE_FRICTION, solref=CONTACT_SOLREF, solimp=CONTACT_SOLIMP,
                   priority="1", rgba="0.9 0.5 0.1 1")
-    # ring of boxes: inner faces tangent to the hole circle, wide enough to overlap their
-    # neighbours out to RING_OUTER
-    half_t = RING_OUTER * np.tan(np.pi / HOLE_SEGMENTS) + 0.0005
-    half_r = (RING_OUTER - HOLE_RADIUS) / 2
-    for k in range(HOLE_SEGMENTS):
-        a = 2 * np.pi * k / HOLE_SEGMENTS
-        c = HOLE_RADIUS + half_r
-        body.append(new_element(
-            "geom", name=f"insert_ring{k}", pos=f"{c * np.cos(a):.6f} {c * np.sin(a):.6f} {h}",
-            quat=f"{np.cos(a / 2):.8f} 0 0 {np.sin(a / 2):.8f}", size=f"{half_r} {half_t:.6f} {h}", **common))
+    # the bore below the lead-in, the top ring around the lead-in, the lead-in itself
+    _ring(body, "insert_ring", HOLE_RADIUS, RING_OUTER, 0.0, HOLE_DEPTH - CHAMFER, common)
+    _ring(body, "insert_top", HOLE_RADIUS + CHAMFER, RING_OUTER, HOLE_DEPTH - CHAMFER, HOLE_DEPTH, common)
+    _chamfer(body, common)
     s, q = BLOCK_HALF, FRAME_INNER_HALF
     frame = (((0, (s + q) / 2), (s, (s - q) / 2)), ((0, -(s + q) / 2), (s, (s - q) / 2)),
              (((s + q) / 2, 0), ((s - q) / 2, q)), ((-(s + q) / 2, 0), ((s - q) / 2, q)))
     for k, ((x, y), (hx, hy)) in enumerate(frame):
         body.append(new_element("geom", name=f"insert_frame{k}", pos=f"{x} {y} {h}", size=f"{hx} {hy} {h}", **common))
-    # visuals: the block, and a black disc marking the hole
+    # visuals: the block, and a black disc marking the hole's mouth (the lead-in's top)
     body.append(new_element("geom", name="insert_block_visual", type="box", pos=f"0 0 {h}", size=f"{s} {s} {h}",
                             rgba="0.9 0.5 0.1 1", group="1", contype="0", conaffinity="0"))
     body.append(new_element("geom", name="insert_hole_visual", type="cylinder", pos=f"0 0 {HOLE_DEPTH + 0.0005}",
-                            size=f"{HOLE_RADIUS} 0.0005", rgba="0.05 0.05 0.05 1", group="1", contype="0",
-                            conaffinity="0"))
+                            size=f"{HOLE_RADIUS + CHAMFER} 0.0005", rgba="0.05 0.05 0.05 1", group="1",
+                            contype="0", conaffinity="0"))
     return body
 
 
