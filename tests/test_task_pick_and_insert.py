@@ -1,5 +1,6 @@
 """Tests for MVPickAndInsert (mv_bench.tasks.pick_and_insert): scene layout, the hole's
-geometry and contact behaviour (aligned pegs go in, misaligned ones jam), a scripted
+geometry and contact behaviour (aligned pegs and pegs within the lead-in go in, tilted
+pegs and pegs beyond the lead-in jam), a scripted
 privileged pick-and-insert, success/failure, reward and seeded determinism."""
 import numpy as np
 import pytest
@@ -201,8 +202,9 @@ def test_action_dim_horizon_and_peg_observations():
 def test_fixtures_clear_of_the_base_and_its_camera_mount(env):
     """The table (top and legs) and the insertion fixture stay clear, in 3D, of the base and
     its camera mount over the arc (closest: a table leg and the chassis at -0.8 rad with the
-    noise, both visual)."""
-    check_fixtures_clear_of_the_base(env, ("table", "insert_"), 0.0)
+    noise, both visual). The lead-in's inclined boxes lie inside the fixture block's
+    outline (``insert_block_visual``), which is checked instead."""
+    check_fixtures_clear_of_the_base(env, ("table", "insert_ring", "insert_top", "insert_frame", "insert_block"), 0.0)
 
 
 @pytest.mark.parametrize("yaw", [-0.8, 0.0, 0.4])
@@ -235,13 +237,39 @@ def test_hole_geometry_and_clearance(env):
         inner = np.linalg.norm(p[:2]) - m.geom_size[i][0]
         assert inner == pytest.approx(pi.HOLE_RADIUS, abs=1e-6)
         assert p[2] - m.geom_size[i][2] == pytest.approx(0.0, abs=1e-9)
+        assert p[2] + m.geom_size[i][2] == pytest.approx(pi.HOLE_DEPTH - pi.CHAMFER)
+    # the lead-in: each inclined box's inner face lies on the 45-degree cone from the bore's
+    # radius at CHAMFER below the top to HOLE_RADIUS + CHAMFER at the top, and the box lies
+    # wholly behind that face (its corners no nearer the axis than the cone, none above the top)
+    chamfer = [i for i in env.fixture_geom_ids if m.geom_id2name(i).startswith("insert_chamfer")]
+    assert len(chamfer) == pi.HOLE_SEGMENTS and 0.002 <= pi.CHAMFER <= 0.005
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+    for i in chamfer:
+        p = env.sim.data.geom_xpos[i] - centre
+        R = env.sim.data.geom_xmat[i].reshape(3, 3)
+        radial = np.array([p[0], p[1], 0.0]) / np.linalg.norm(p[:2])
+        normal = -R[:, 0]  # the inner face's normal, into the hole
+        assert normal == pytest.approx((-radial + [0.0, 0.0, 1.0]) / np.sqrt(2), abs=1e-4)  # (XML rounded to 1 um)
+        face_centre = p + normal * m.geom_size[i][0]
+        mid = np.array([pi.HOLE_RADIUS + pi.CHAMFER / 2, pi.HOLE_DEPTH - pi.CHAMFER / 2])
+        assert [face_centre[:2] @ radial[:2], face_centre[2]] == pytest.approx(mid, abs=1e-5)
+        corners = p + (signs * m.geom_size[i]) @ R.T
+        along = corners[:, :2] @ radial[:2]  # distance from the axis along this box's radial
+        assert np.all(corners[:, 2] <= pi.HOLE_DEPTH + 1e-9) and np.all(corners[:, 2] >= 0.0)
+        assert np.all(np.abs(corners[:, :2]) < pi.BLOCK_HALF)  # inside the block's outline
+        cone = pi.HOLE_RADIUS + np.clip(corners[:, 2] - (pi.HOLE_DEPTH - pi.CHAMFER), 0.0, None)
+        assert np.all(along >= cone - 1e-5)
+    top = [i for i in env.fixture_geom_ids if m.geom_id2name(i).startswith("insert_top")]
+    for i in top:
+        p = env.sim.data.geom_xpos[i] - centre
+        assert np.linalg.norm(p[:2]) - m.geom_size[i][0] == pytest.approx(pi.HOLE_RADIUS + pi.CHAMFER, abs=1e-6)
         assert p[2] + m.geom_size[i][2] == pytest.approx(pi.HOLE_DEPTH)
     # the 24-gon's corners lie < 0.15 mm beyond its inscribed circle (the peg cannot use
     # them: its clearance is the inscribed circle's, 0.4 mm radial)
     corner = pi.HOLE_RADIUS / np.cos(np.pi / pi.HOLE_SEGMENTS)
     assert corner - pi.HOLE_RADIUS < 0.00015
-    # no fixture geom reaches inside the hole's circle (frame opening larger than the hole)
-    assert pi.FRAME_INNER_HALF > pi.HOLE_RADIUS
+    # no fixture geom reaches inside the mouth's circle (frame opening larger than the mouth)
+    assert pi.FRAME_INNER_HALF > pi.HOLE_RADIUS + pi.CHAMFER
     assert pi.FRAME_INNER_HALF * np.sqrt(2) < pi.RING_OUTER  # ring covers the frame's corners
     peg_geom = m.geom_name2id(env.peg.contact_geoms[0])
     assert m.geom_type[peg_geom] == 5  # mjGEOM_CYLINDER
@@ -277,13 +305,30 @@ def test_aligned_peg_pushed_in(held_env, push):
     assert heights.min() > -0.001  # pushed onto the hole's bottom, not through it
 
 
-@pytest.mark.parametrize("offset", [(0.0025, 0.0), (0.0, -0.002), (0.0025 * np.cos(0.13), 0.0025 * np.sin(0.13))])
+@pytest.mark.parametrize("offset", [(0.003, 0.0), (0.0, -0.004), (0.0035 * np.cos(0.13), 0.0035 * np.sin(0.13))])
+@pytest.mark.parametrize("push", [20.0, 60.0])
+def test_offset_peg_is_guided_in_by_the_lead_in(held_env, offset, push):
+    """3-4 mm off centre (the radial clearance is 0.4 mm, the lead-in CHAMFER = 4 mm wide),
+    held upright by a hand whose 2000 N/m spring keeps pulling it back to where it started
+    (8 N at 4 mm) and pushed down with 20-60 N: the 45-degree lead-in (friction 0.3) turns
+    the push into a larger sideways force, slides the peg onto the axis and it goes in. (At
+    10 N the sideways force, about 5 N, loses to the spring beyond 2.7 mm.) The third offset
+    points at a corner of the 24-gon."""
+    env = held_env
+    env.reset()
+    R = place_peg_over_hole(env, offset_xy=offset, gap=0.0005)
+    target = env.sim.data.body_xpos[env.peg_body_id][:2].copy()
+    heights, success = run_held_peg(env, target, push, R, steps=20)
+    assert success and env._check_success()
+    assert heights.min() > -0.001
+
+
+@pytest.mark.parametrize("offset", [(0.006, 0.0), (0.0, -0.007), (0.0065 * np.cos(0.13), 0.0065 * np.sin(0.13))])
 @pytest.mark.parametrize("push", [10.0, 60.0])
-def test_offset_peg_stays_on_the_rim(held_env, offset, push):
-    """2-2.5 mm off centre (the radial clearance is 0.4 mm), held upright and pushed down
-    (up to 60 N, six times what the arm's controller can push with): the peg rests on the
-    rim without sinking into it or slipping into the hole. The third offset points at a
-    corner of the 24-gon."""
+def test_offset_peg_beyond_the_lead_in_stays_on_the_rim(held_env, offset, push):
+    """6-7 mm off centre, beyond the lead-in, held upright and pushed down (up to 60 N, six
+    times what the arm's controller can push with): the peg rests on the rim without
+    sinking into it or slipping into the hole."""
     env = held_env
     env.reset()
     R = place_peg_over_hole(env, offset_xy=offset, gap=0.0005)
@@ -292,7 +337,7 @@ def test_offset_peg_stays_on_the_rim(held_env, offset, push):
     assert not success and not env._check_success()
     rim = pi.HOLE_DEPTH
     assert heights.min() > rim - 0.0005, f"sank {1000 * (rim - heights.min()):.2f} mm into the rim"
-    assert np.linalg.norm(env.peg_bottom()[:2] - env.hole_xy) > 0.0015  # not shoved towards the hole
+    assert np.linalg.norm(env.peg_bottom()[:2] - env.hole_xy) > 0.005  # not shoved towards the hole
     assert peg_tilt_deg(env) < 1.0
 
 
@@ -301,11 +346,11 @@ def test_offset_peg_goes_in_once_centred(held_env):
     not passing for a peg that could never enter."""
     env = held_env
     env.reset()
-    R = place_peg_over_hole(env, offset_xy=(0.0025, 0.0), gap=0.0005)
+    R = place_peg_over_hole(env, offset_xy=(0.0065, 0.0), gap=0.0005)
     target = env.sim.data.body_xpos[env.peg_body_id][:2].copy()
     heights, _ = run_held_peg(env, target, 10.0, R, steps=5)
     assert heights[-1] > pi.HOLE_DEPTH - 0.0005
-    heights, success = run_held_peg(env, target - [0.0025, 0.0], 10.0, R)
+    heights, success = run_held_peg(env, target - [0.0065, 0.0], 10.0, R)
     assert success
 
 
@@ -343,10 +388,20 @@ def test_tilted_peg_held_by_the_robot_jams():
 
 
 def test_offset_peg_held_by_the_robot_stays_on_the_rim():
+    """Aimed 6 mm off the axis, beyond the lead-in: the robot's insertion jams."""
     e = make(seed=0)
-    success, done, steps, expert = run_scripted(e, offset_xy=(0.0, 0.003))
+    success, done, steps, expert = run_scripted(e, offset_xy=(0.0, 0.006))
     assert expert.phase == "descend" and not success and steps == e.horizon
-    assert e.peg_bottom()[2] > e.hole_top_z - 0.001
+    assert e.peg_bottom()[2] > e.hole_top_z - 0.01
+    e.close()
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.003), (-0.003, 0.0)])
+def test_offset_peg_held_by_the_robot_is_guided_in(offset):
+    """Aimed 3 mm off the axis, within the lead-in: the robot's insertion succeeds."""
+    e = make(seed=0)
+    success, done, steps, expert = run_scripted(e, offset_xy=offset)
+    assert success and done and steps < e.horizon
     e.close()
 
 
