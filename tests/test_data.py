@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import mv_bench  # noqa: F401
-from mv_bench.data.collect import collect
+from mv_bench.data.collect import attempt_seeds, collect
 from mv_bench.data.dataset import DatasetError, DatasetWriter, env_meta, filter_keys
 from mv_bench.data.teleop import ScriptedDevice, record_teleop
-from mv_bench.data.validate import validate
-from mv_bench.experts import make_expert, run_episode
+from mv_bench.data.validate import _replay, validate
+from mv_bench.experts import DARTNoise, make_expert, run_episode
 from mv_bench.tasks import make_env
 
 PY = sys.executable
@@ -68,6 +68,39 @@ def test_collected_demos_succeed_and_replay(lift_dataset):
     assert report.ok, report.text()
     drifts = [float(x) for x in report.facts["replay drift"].split(",")]
     assert max(drifts) < 1e-5
+
+
+def test_dart_demos_label_the_clean_expert_actions_and_replay_the_executed_ones(tmp_path):
+    """With DART noise, a demo's ``actions`` (what BC learns) are the expert's clean
+    commands, re-derived here by re-running the same attempt, and its ``executed_actions``
+    the noisy ones that produced the recorded states: replaying those stays on the states,
+    replaying the labels drifts off them."""
+    sigma, seed = 0.1, 5
+    out = str(tmp_path / "lift_dart.hdf5")
+    collect("lift", "multiview", 2, out, seed=seed, workers=1, noise=DARTNoise(sigma=sigma), counts=(2,),
+            progress=False)
+    env = make_env("lift", view="multiview")
+    try:
+        with h5py.File(out, "r") as f:
+            assert json.loads(f["data"].attrs["mv_bench"])["dart_sigma"] == sigma
+            for name in ("demo_0", "demo_1"):
+                group = f["data"][name]
+                labels, executed = np.asarray(group["actions"]), np.asarray(group["executed_actions"])
+                env_seed = int(group.attrs["seed"])
+                expert_seed = attempt_seeds(seed, env_seed - attempt_seeds(seed, 0)[0])[1]
+                expert = make_expert(env, np.random.default_rng(expert_seed), DARTNoise(sigma=sigma))
+                _, _, episode = run_episode(env, expert, seed=env_seed, record=True)
+                np.testing.assert_array_equal(labels, np.asarray(episode["actions"]))
+                np.testing.assert_array_equal(executed, np.asarray(episode["executed_actions"]))
+                noise = executed[:, :-1] - labels[:, :-1]
+                assert 0.5 * sigma < noise.std() < 1.5 * sigma
+                np.testing.assert_array_equal(executed[:, -1], labels[:, -1])  # the gripper is never perturbed
+                assert _replay(env, group) < 1e-5
+                # the same replay with the labels in place of the executed actions leaves the states
+                clean = {"states": np.asarray(group["states"]), "actions": labels}
+                assert _replay(env, clean) > 1e-3
+    finally:
+        env.close()
 
 
 def test_robomimic_get_dataset_info_reads_it(lift_dataset):
