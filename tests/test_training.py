@@ -333,6 +333,24 @@ def test_max_epochs_bounds_training():
     assert result["epochs"] == 7 and not result["stopped_early"] and result["best_epochs"] == [7]
 
 
+def test_keep_best_off_trains_every_epoch_and_ends_with_the_last_weights():
+    """With keep_best False the curve that would stop training at epoch 12 + 30 does not:
+    all max_epochs run, the weights are the last epoch's, the best epoch is still reported."""
+    curve = synthetic_curve(12)
+    model = Counter(1)
+
+    def train_epoch(epoch):
+        with torch.no_grad():
+            model.w.fill_(float(epoch))
+        return 0.0
+
+    result = L.fit(train_epoch, lambda e: {"member_losses": curve[e:e + 1]}, L.BestWeights(model), max_epochs=60,
+                   patience=30, members=1, keep_best=False)
+    assert result["epochs"] == 60 and not result["stopped_early"] and result["weights"] == "last"
+    assert result["best_epochs"] == [12]
+    torch.testing.assert_close(model.w[:, 0], torch.tensor([60.0]))
+
+
 # --------------------------------------------------------------------------------------
 # mv-bench train, checkpoints, rollouts
 # --------------------------------------------------------------------------------------

@@ -161,10 +161,12 @@ class BestWeights:
 
 
 def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int, members: int, log=None,
-        start=None, epoch_done=None, progress: bool = False):
+        start=None, epoch_done=None, progress: bool = False, keep_best: bool = True):
     """The training loop: ``train_epoch(epoch) -> train loss``, ``validate(epoch) ->
     {"member_losses": (n,), ...}``; keeps each member's best weights in ``best``, stops
     early (:class:`EarlyStopping`), restores the best weights. Returns a summary dict.
+    With ``keep_best`` False it trains all ``max_epochs`` and ends with the last epoch's
+    weights (the validation losses and best epochs are still measured and reported).
 
     ``start``: the loop's state after an earlier run's last finished epoch
     (``{"epoch", "best", "best_epoch", "history"}``, as ``epoch_done`` receives it), to go
@@ -184,7 +186,7 @@ def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int
         train_loss = train_epoch(epoch)
         result = validate(epoch)
         improved = stopper.update(epoch, result["member_losses"])
-        best.update(improved)
+        best.update(improved if keep_best else np.ones(members, dtype=bool))
         record = {"epoch": epoch, "train_loss": train_loss,
                   "valid_loss": float(np.mean(result["member_losses"])),
                   "valid_member_losses": [float(x) for x in np.atleast_1d(result["member_losses"])],
@@ -198,9 +200,10 @@ def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int
             log(record)
         bar.update(1)
         bar.set_postfix(valid=f"{record['valid_loss']:.4f}")
-        if stopper.done:
+        if keep_best and stopper.done:
             break
     bar.close()
     best.restore()
-    return {"epochs": epoch, "stopped_early": stopper.done, "best_epochs": stopper.best_epoch.tolist(),
-            "best_valid_losses": stopper.best.tolist(), "history": history}
+    return {"epochs": epoch, "stopped_early": keep_best and stopper.done, "best_epochs": stopper.best_epoch.tolist(),
+            "best_valid_losses": stopper.best.tolist(), "weights": "best" if keep_best else "last",
+            "history": history}

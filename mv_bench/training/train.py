@@ -19,7 +19,8 @@ this trainer adds:
 * **Early stopping**: per member, on its validation loss; a member's best weights are
   kept, and training stops when no member has improved for ``--patience`` (30) epochs,
   or after ``train.num_epochs`` (the paper: 200). The checkpoint holds every member's
-  best weights.
+  best weights; with ``experiment.save.on_best_validation`` false, training runs all
+  ``train.num_epochs`` and the checkpoint holds the last epoch's weights instead.
 * **Seeding**: ``--seed`` (default: the config's ``train.seed``) is set before anything
   random happens and fixes the shuffles and the initialisation, and, with
   ``--resample-demos``, the demo subset: N demos drawn from the whole dataset with this
@@ -154,6 +155,7 @@ def make_summary(run: dict, result: dict, final: dict, device) -> dict:
         "demos": run["subset"], "train_demos": list(run["train_demos"]), "valid_demos": list(run["valid_demos"]),
         "patience": run["patience"], "epochs": result["epochs"], "stopped_early": result["stopped_early"],
         "best_epochs": result["best_epochs"], "best_valid_losses": result["best_valid_losses"],
+        "weights": result["weights"],
         "valid_loss": float(np.mean(final["member_losses"])), "valid_ensemble_loss": final["ensemble_loss"],
         "valid_spread": final["spread"], "first_train_loss": result["history"][0]["train_loss"],
         "last_train_loss": result["history"][-1]["train_loss"], "dataset": os.path.abspath(run["dataset"]),
@@ -220,7 +222,8 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
         for record in start["history"] if start else ():
             log_file.write(json.dumps(record) + "\n")
         result = fit(trainer.train_epoch, trainer.validate, best, config.train.num_epochs, patience, members,
-                     log=epoch_logger(log_file, log, members), start=start, epoch_done=saved.save, progress=progress)
+                     log=epoch_logger(log_file, log, members), start=start, epoch_done=saved.save, progress=progress,
+                     keep_best=bool(config.experiment.save.on_best_validation))
 
     run = dict(seed=seed, members=members, output=output, subset=subset, train_demos=train_demos,
                valid_demos=valid_demos, patience=patience, dataset=dataset, start=start, fingerprint=fingerprint)
@@ -229,7 +232,8 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     write_json(os.path.join(output, "summary.json"), summary)
     saved.remove()
     log(f"{PROG}: stopped after epoch {result['epochs']} ({'early' if result['stopped_early'] else 'max epochs'}), "
-        f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}")
+        f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}"
+        + ("" if result["weights"] == "best" else " (the last epoch's weights)"))
     return summary
 
 
