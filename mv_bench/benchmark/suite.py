@@ -16,7 +16,10 @@ A suite file (``configs/suites/quick.json``) names only what differs from
                   range of the OOD sweep (whatever ``ood.train_views`` says)
     demo_counts   training set sizes (demos); a dataset holds max(demo_counts) demos
     seeds         training seeds (each fixes shuffles and initialisation)
-    collect       {seed, dart_sigma, workers}: expert collection (mv_bench.data.collect)
+    collect       {seed, dart_sigma, workers}: expert collection (mv_bench.data.collect);
+                  dart_sigma: the standard deviation of the Gaussian noise added to the
+                  executed arm actions (normalised action units; the recorded labels stay
+                  the clean expert actions)
     train         {config, ensemble, patience, init, overrides, gpus}: ``config`` is a
                   robomimic BC config JSON, relative to the suite file; ``overrides`` a
                   nested dict merged into it (e.g. {"train": {"num_epochs": 40}});
@@ -58,7 +61,7 @@ DEFAULTS = {
     "view_sets": {},
     "demo_counts": [200],
     "seeds": [1],
-    "collect": {"seed": 0, "dart_sigma": 0.0, "workers": 1},
+    "collect": {"seed": 0, "dart_sigma": 0.1, "workers": 1},
     "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {},
               "gpus": 0},
     "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": LANES, "videos": True},
