@@ -17,10 +17,13 @@ from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SUITES = os.path.join(ROOT, "configs", "suites")
 SPARSE = {"sparse2": [-0.59, 0.20], "sparse3": [-0.59, -0.20, 0.20], "sparse5": [-0.59, -0.39, -0.20, 0.00, 0.20]}
-#: sha256 of the sorted (job id, config hash) pairs of each existing suite, taken before
-#: view sets existed: a change here means that suite's records no longer count as done
-FROZEN = {"evidence": (276, "55f9379bf78466da"), "paper": (1810, "305b5c248124de9b"),
-          "quick": (20, "220ac59fd27a7de7"), "smoke": (12, "87e9151edaf8b72d")}
+#: sha256 of the sorted (job id, config hash) pairs of each existing suite: a change here
+#: means that suite's records no longer count as done. Taken before view sets existed, and
+#: taken again when the defaults changed on purpose (collection with DART noise for every
+#: suite; bc_paper's last-epoch weights for evidence and paper): view sets still add jobs
+#: only, which is what this guards
+FROZEN = {"evidence": (276, "46dc29c9efb0f534"), "paper": (1810, "743e8e030f2bbe50"),
+          "quick": (20, "5e7b14f54c5a8639"), "smoke": (12, "dca57143f99c1891")}
 
 
 def _digest(jobs_):
