@@ -27,8 +27,8 @@ Clearance: peg 30.0 mm, hole 30.8 mm (the 24-gon's inscribed circle): 0.8 mm dia
 whose bottom is off the axis by less than ``CHAMFER`` + 0.4 mm and slides it onto the
 axis; with the fixture's friction of 0.3 (below tan 45 deg = 1) a push down is enough.
 What the tests check: an aligned peg falls in under gravity and slides in under a 5-40 N
-push; a peg held upright 3-4 mm off centre is guided in by the lead-in under a 10-60 N
-push; one held upright 6-7 mm off centre (beyond the lead-in) rests on the rim under
+push; a peg held upright 3-4 mm off centre, by a hand that pulls it back with 2000 N/m,
+is guided in by the lead-in under a 20-60 N push; one held upright 6-7 mm off centre (beyond the lead-in) rests on the rim under
 pushes up to 60 N (sinking < 0.5 mm, not shoved towards the hole); a peg held at 5
 degrees wedges in the bore; a scripted robot insertion succeeds, also aimed 3 mm off
 centre, and the same script jams with the hand tilted 5 degrees or aimed 6 mm off centre.
