@@ -20,9 +20,10 @@ SPARSE = {"sparse2": [-0.59, 0.20], "sparse3": [-0.59, -0.20, 0.20], "sparse5": 
 #: sha256 of the sorted (job id, config hash) pairs of each existing suite: a change here
 #: means that suite's records no longer count as done. Taken before view sets existed, and
 #: taken again when the defaults changed on purpose (collection with DART noise for every
-#: suite; bc_paper's last-epoch weights for evidence and paper): view sets still add jobs
+#: suite; bc_paper's last-epoch weights and its shipped first layer for evidence and
+#: paper): view sets still add jobs
 #: only, which is what this guards
-FROZEN = {"evidence": (276, "46dc29c9efb0f534"), "paper": (1810, "743e8e030f2bbe50"),
+FROZEN = {"evidence": (276, "c53785384980b4e3"), "paper": (1810, "f0365af81c95cb92"),
           "quick": (20, "5e7b14f54c5a8639"), "smoke": (12, "dca57143f99c1891")}
 
 
