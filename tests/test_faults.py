@@ -45,6 +45,12 @@ def cli(capsys, *args) -> Ran:
     return Ran(code, out.out, out.err)
 
 
+def train_quick(capsys, dataset, out) -> Ran:
+    """``mv-bench train`` of one bc_quick policy on the 6 demos of ``dataset`` into ``out``."""
+    return cli(capsys, "train", "--config", QUICK, "--dataset", str(dataset), "--ensemble", "1", "--demos", "6",
+               "--output", str(out), "--device", "cpu")
+
+
 def assert_one_line_error(proc, *expected, code=2):
     """``proc`` exited with ``code`` and one line on stderr (progress bars aside) holding
     each of ``expected``, and printed no traceback."""
@@ -61,6 +67,17 @@ def offsets(size: int, n: int, seed: int) -> list:
     """``n`` byte offsets in (0, size), seeded: where a file is cut or a bit flipped."""
     rng = random.Random(seed)
     return sorted(rng.randrange(1, size) for _ in range(n))
+
+
+def cut_copies(source: str, folder, n: int, seed: int) -> list:
+    """(offset, path) of ``n`` copies of ``source`` in ``folder``, each cut at a seeded offset."""
+    raw = open(source, "rb").read()
+    copies = []
+    for cut in offsets(len(raw), n, seed):
+        path = folder / f"cut{cut}{os.path.splitext(source)[1]}"
+        path.write_bytes(raw[:cut])
+        copies.append((cut, path))
+    return copies
 
 
 @pytest.fixture(scope="module")
@@ -80,17 +97,13 @@ def small(tmp_path_factory):
 # --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("n", [pytest.param(3, id="short"), pytest.param(12, marks=pytest.mark.slow, id="long")])
 def test_a_dataset_cut_at_any_offset_is_refused_in_one_line(small, tmp_path, capsys, n):
-    raw = open(small["dataset"], "rb").read()
-    for cut in offsets(len(raw), n, seed=n):
-        path = tmp_path / f"cut{cut}.hdf5"
-        path.write_bytes(raw[:cut])
+    for cut, path in cut_copies(small["dataset"], tmp_path, n, seed=n):
         validated = cli(capsys, "validate", str(path), "--replay", "0")
         if validated.returncode == 2:  # the file as a whole cannot be read
             assert_one_line_error(validated, str(path))
         else:  # it opens, and what cannot be read is a defect of its own
             assert validated.returncode == 1 and "DEFECT" in validated.stdout and "Traceback" not in validated.stderr
-        trained = cli(capsys, "train", "--config", QUICK, "--dataset", str(path), "--ensemble", "1", "--demos", "6",
-                      "--output", str(tmp_path / f"out{cut}"), "--device", "cpu")
+        trained = train_quick(capsys, path, tmp_path / f"out{cut}")
         assert_one_line_error(trained, str(path))
         assert not os.path.exists(tmp_path / f"out{cut}" / "model_best.pth")
 
@@ -100,8 +113,7 @@ def test_a_dataset_with_a_nan_is_refused_by_train_and_listed_by_validate(small, 
     path.write_bytes(open(small["dataset"], "rb").read())
     with h5py.File(path, "a") as f:
         f["data/demo_2/actions"][5, 0] = np.nan
-    trained = cli(capsys, "train", "--config", QUICK, "--dataset", str(path), "--ensemble", "1", "--demos", "6",
-                  "--output", str(tmp_path / "out"), "--device", "cpu")
+    trained = train_quick(capsys, path, tmp_path / "out")
     assert_one_line_error(trained, "data/demo_2/actions has 1 non-finite")
     validated = cli(capsys, "validate", str(path), "--replay", "1")
     assert validated.returncode == 1 and "demo_2/actions: 1 non-finite" in validated.stdout
@@ -112,12 +124,10 @@ def test_a_dataset_with_a_nan_is_refused_by_train_and_listed_by_validate(small, 
 def test_a_checkpoint_cut_short_or_with_flipped_bits_never_ends_in_a_traceback(small, tmp_path, capsys, n):
     from mv_bench.training.policy import CheckpointError, CheckpointPolicy
 
-    raw = open(small["checkpoint"], "rb").read()
-    for cut in offsets(len(raw), n, seed=n):
-        path = tmp_path / f"cut{cut}.pth"
-        path.write_bytes(raw[:cut])
+    for _, path in cut_copies(small["checkpoint"], tmp_path, n, seed=n):
         with pytest.raises(CheckpointError, match="not a readable robomimic checkpoint"):
             CheckpointPolicy(str(path))
+    raw = open(small["checkpoint"], "rb").read()
     outcomes = []
     for k, at in enumerate(offsets(len(raw), n, seed=100 + n)):
         flipped = bytearray(raw)
@@ -205,8 +215,7 @@ def test_a_collection_onto_a_full_disk_stops_in_one_line_and_resumes_to_the_unin
 def test_a_training_onto_a_full_disk_stops_in_one_line_and_leaves_no_half_written_file(small, small_disk, capsys):
     disk, _ = small_disk
     out = disk / "policy"
-    trained = cli(capsys, "train", "--config", QUICK, "--dataset", small["dataset"], "--ensemble", "1", "--demos", "6",
-                  "--output", str(out), "--device", "cpu")
+    trained = train_quick(capsys, small["dataset"], out)
     assert_one_line_error(trained, str(out), "No space left on device")
     left = os.listdir(out)
     assert "model_best.pth" not in left and not any(name.endswith(".tmp") for name in left)
