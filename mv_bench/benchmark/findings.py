@@ -1,8 +1,7 @@
 """The paper's findings, measured from the eval records, with verdicts by rules fixed in advance.
 
 Ablett et al. (2021) make four claims that the benchmark can test (docs/benchmark.md,
-"Findings and their verdict rules", says the same in words, and was written before any
-evidence run):
+"Findings and their verdict rules", says the same in words):
 
 F1  π_m > π_f in T_m, on Door and on PickAndInsert                      (superiority)
 F2  in T_f, π_m loses nothing or little to π_f (Lift, Stack, PickAndInsert, Door)

@@ -15,12 +15,12 @@ PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per s
 #: the columns of PART_HEADER holding numbers (right-aligned in HTML)
 NUMERIC = {2, 3, 5, 6, 7, 8}
 INTRO = (f"Computed by mv-bench report from the eval records only, by the rules in docs/benchmark.md (\"Findings and "
-         f"their verdict rules\"), which were fixed before any evidence run. F1, F2, F4: per BC seed s, π_m's success "
+         f"their verdict rules\"). F1, F2, F4: per BC seed s, π_m's success "
          f"rate minus π_f's (seed s) on the same episodes (same env seed, episode index and base yaw). F3: per seed, "
          f"a contrast of one policy's success over groups of yaw ranges. Then the mean ± 2 SE over seeds, with "
          f"SE = sd(ddof=1)/√n and δ = {FD.DELTA:.2f}. With few seeds, ±2 SE is narrower than a 95% interval. "
          f"\"no data\" is not a verdict: it means the records lack something the quantity needs. A suite with view "
-         f"sets adds the held-out questions H1 and H2 (ours, stated before the held-out run): per seed, a view set's "
+         f"sets adds the held-out questions H1 and H2 (ours, not the paper's): per seed, a view set's "
          f"success between (H1) or beyond (H2) its training yaws minus π_m's, by the bounded-loss rule; they read "
          f"holds / does not hold / inconclusive.")
 CSS = """
