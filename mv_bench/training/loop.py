@@ -186,7 +186,8 @@ def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int
         train_loss = train_epoch(epoch)
         result = validate(epoch)
         improved = stopper.update(epoch, result["member_losses"])
-        best.update(improved if keep_best else np.ones(members, dtype=bool))
+        if keep_best:  # otherwise the weights the loop ends with are the ones kept
+            best.update(improved)
         record = {"epoch": epoch, "train_loss": train_loss,
                   "valid_loss": float(np.mean(result["member_losses"])),
                   "valid_member_losses": [float(x) for x in np.atleast_1d(result["member_losses"])],
@@ -203,7 +204,8 @@ def fit(train_epoch, validate, best: BestWeights, max_epochs: int, patience: int
         if keep_best and stopper.done:
             break
     bar.close()
-    best.restore()
+    if keep_best:
+        best.restore()
     return {"epochs": epoch, "stopped_early": keep_best and stopper.done, "best_epochs": stopper.best_epoch.tolist(),
             "best_valid_losses": stopper.best.tolist(), "weights": "best" if keep_best else "last",
             "history": history}
