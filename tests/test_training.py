@@ -460,6 +460,31 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_
     assert T.main(cli + ["--resume"]) == 2 and "cannot read the saved training state" in capsys.readouterr().err
 
 
+def test_snapshots_every_n_epochs_hold_that_epochs_weights_and_leave_training_unchanged(door_dataset, tmp_path):
+    with open(QUICK) as f:
+        spec = json.load(f)
+    spec["train"]["num_epochs"] = 3
+    spec["experiment"]["save"]["on_best_validation"] = False
+    quiet = lambda *a: None  # noqa: E731
+    runs = {}
+    for every in (None, 2):
+        spec["experiment"]["save"]["every_n_epochs"] = every
+        path = tmp_path / f"every_{every}.json"
+        path.write_text(json.dumps(spec))
+        out = tmp_path / f"out_{every}"
+        T.train(C.load_config(str(path), 1), door_dataset, str(out), 0, device="cpu", log=quiet)
+        runs[every] = out
+    assert sorted(p.name for p in runs[2].glob("model_epoch_*.pth")) == ["model_epoch_2.pth"]
+    assert not list(runs[None].glob("model_epoch_*.pth"))
+    final = [flat_tensors(compat.load_checkpoint(str(runs[e] / "model_best.pth"))["model"]) for e in (None, 2)]
+    assert final[0].keys() == final[1].keys() and all(torch.equal(final[0][k], final[1][k]) for k in final[0])
+    snap = compat.load_checkpoint(str(runs[2] / "model_epoch_2.pth"))
+    assert snap["algo_name"] == "bc" and snap["mv_bench"]["snapshot_epoch"] == 2
+    weights = flat_tensors(snap["model"])
+    assert weights.keys() == final[1].keys() and any(not torch.equal(weights[k], final[1][k]) for k in weights)
+    assert CheckpointPolicy(str(runs[2] / "model_epoch_2.pth")).ckpt["mv_bench"]["snapshot_epoch"] == 2
+
+
 def test_quick_training_lowers_the_loss_and_records_the_run(trained):
     with open(os.path.join(trained, "summary.json")) as f:
         summary = json.load(f)

@@ -62,7 +62,7 @@ DEFAULTS = {
     "demo_counts": [200],
     "seeds": [1],
     "collect": {"seed": 0, "dart_sigma": 0.1, "workers": 1},
-    "train": {"config": "../bc_paper.json", "ensemble": 5, "patience": 30, "init": None, "overrides": {},
+    "train": {"config": "../bc_benchmark.json", "ensemble": 1, "patience": 30, "init": None, "overrides": {},
               "gpus": 0},
     "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": LANES, "videos": True},
     "ood": None,

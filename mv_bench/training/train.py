@@ -34,6 +34,9 @@ this trainer adds:
   last finished epoch and ends with the weights an uninterrupted run would have had
   (bit for bit on the same machine). Without ``--resume`` a folder with an unfinished
   run is an error; a finished run is not redone.
+* **Snapshots**: with ``experiment.save.every_n_epochs`` N, the weights after every N-th
+  epoch are also written as ``DIR/model_epoch_<epoch>.pth`` (the same layout as the
+  final checkpoint), so one run gives the own-view success along its epochs.
 * **Checkpoints** robomimic can load: ``DIR/model_best.pth``, written with robomimic's
   checkpoint layout; algo ``bc`` for a single policy, ``bc_ensemble`` for an ensemble
   (``python -m mv_bench.robomimic run_trained_agent --agent DIR/model_best.pth`` rolls
@@ -142,6 +145,22 @@ def epoch_logger(log_file, log, members: int):
     return log_epoch
 
 
+def epoch_saver(saved: TrainState, every, output: str, write_checkpoint):
+    """``fit``'s per-epoch callback: the resumable state after every epoch, and with
+    ``every`` (epochs; None or 0: never) the policy's current weights as
+    ``output/model_epoch_<epoch>.pth`` via ``write_checkpoint(path, extra)``."""
+    import torch
+
+    def epoch_done(loop):
+        saved.save(loop)
+        if every and loop["epoch"] % every == 0:
+            with torch.random.fork_rng(devices=[]):  # building the plain copy draws initial weights
+                write_checkpoint(os.path.join(output, f"model_epoch_{loop['epoch']}.pth"),
+                                 {"snapshot_epoch": loop["epoch"], "fingerprint": saved.fingerprint})
+
+    return epoch_done
+
+
 def make_summary(run: dict, result: dict, final: dict, device) -> dict:
     """``summary.json`` (see the module docstring) from the run's settings ``run``, fit's
     ``result`` and the final validation ``final``."""
@@ -223,7 +242,10 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
         for record in start["history"] if start else ():
             log_file.write(json.dumps(record) + "\n")
         result = fit(trainer.train_epoch, trainer.validate, best, config.train.num_epochs, patience, members,
-                     log=epoch_logger(log_file, log, members), start=start, epoch_done=saved.save, progress=progress,
+                     log=epoch_logger(log_file, log, members), start=start, progress=progress,
+                     epoch_done=epoch_saver(saved, config.experiment.save.every_n_epochs, output,
+                                            lambda path, extra: save_checkpoint(path, algo, config, env_meta,
+                                                                                shape_meta, extra)),
                      keep_best=bool(config.experiment.save.on_best_validation))
 
     run = dict(seed=seed, members=members, output=output, subset=subset, train_demos=train_demos,
