@@ -324,6 +324,30 @@ def test_seed_fixes_initialisation_shuffles_and_resampled_demos(door_dataset):
     assert (len(train), len(valid)) == (8, 2)
 
 
+def test_the_learning_rate_follows_the_configs_epoch_schedule(tmp_path):
+    from robomimic.algo import algo_factory
+
+    config = quick_config(2)
+    with config.values_unlocked():
+        config.algo.optim_params.policy.learning_rate.epoch_schedule = [2, 4]
+        config.algo.optim_params.policy.learning_rate.decay_factor = 0.5
+    algo = algo_factory("bc_ensemble", config, obs_key_shapes=SHAPES, ac_dim=7, device=torch.device("cpu"))
+    data = {"obs": {k: torch.zeros(20, 1) for k in SHAPES}, "actions": torch.zeros(20, 7)}
+    trainer = L.EnsembleTrainer(algo, data, None, 10, seed=0, modalities={k: "low_dim" for k in SHAPES})
+    trainer.step = lambda idx: 0.0  # the schedule only, no network pass
+    seen = []
+    for epoch in range(1, 7):
+        trainer.train_epoch(epoch)
+        seen.append(trainer.optimizer.param_groups[0]["lr"])
+    # robomimic steps its MultiStepLR at the end of each epoch: epochs 3-4 at half, 5- at a quarter
+    assert seen == pytest.approx([1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4, 2.5e-4])
+    spec = json.load(open(QUICK))
+    spec["algo"]["optim_params"]["policy"]["learning_rate"].update(epoch_schedule=[3], decay_factor=0.0)
+    (tmp_path / "bad.json").write_text(json.dumps(spec))
+    with pytest.raises(C.TrainError, match="decay_factor"):
+        C.load_config(str(tmp_path / "bad.json"), 1)
+
+
 # --------------------------------------------------------------------------------------
 # early stopping
 # --------------------------------------------------------------------------------------

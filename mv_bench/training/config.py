@@ -115,6 +115,8 @@ def load_config(path: str, members: int, init: str | None = None, batching: str 
         raise TrainError("mv-bench train does not support goals (train.goal_mode must be null)")
     if config.train.hdf5_normalize_obs:
         raise TrainError("mv-bench train does not normalise observations (train.hdf5_normalize_obs must be false)")
-    if algo.optim_params.policy.learning_rate.epoch_schedule:
-        raise TrainError("mv-bench train uses a constant learning rate (learning_rate.epoch_schedule must be [])")
+    rate = algo.optim_params.policy.learning_rate
+    if any(not isinstance(e, int) or e < 1 for e in rate.epoch_schedule) or not 0 < rate.decay_factor <= 1:
+        raise TrainError("algo.optim_params.policy.learning_rate: epoch_schedule must list epochs >= 1 and "
+                         "decay_factor lie in (0, 1]")
     return config

@@ -40,6 +40,9 @@ class EnsembleTrainer:
         self.steps_per_epoch = max(1, self.n_train // self.batch_size)
         self.generators = [torch.Generator().manual_seed(member_seed(seed, m, 1)) for m in range(self.n)]
         self.optimizer = make_optimizer(algo.optim_params.policy, self.policy.parameters())
+        rate = algo.optim_params.policy.learning_rate
+        self.initial_lr, self.lr_decay = float(rate.initial), float(rate.decay_factor)
+        self.lr_schedule = sorted(int(e) for e in rate.epoch_schedule)
 
     def epoch_indices(self):
         """(steps, n, batch) sample indices: each member's own permutation, batched."""
@@ -64,7 +67,15 @@ class EnsembleTrainer:
         self.optimizer.step()
         return float(losses.detach().mean())
 
+    def learning_rate(self, epoch: int) -> float:
+        """The learning rate of epoch ``epoch`` (1-based): ``learning_rate.initial`` times
+        ``decay_factor`` for every epoch of ``epoch_schedule`` before it (robomimic's
+        MultiStepLR, stepped at the end of each epoch: with [40], epochs 41 on)."""
+        return self.initial_lr * self.lr_decay ** sum(1 for e in self.lr_schedule if e < epoch)
+
     def train_epoch(self, epoch: int) -> float:
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate(epoch)
         self.algo.set_train()
         losses = [self.step(idx) for idx in self.epoch_indices()]
         return float(np.mean(losses))
