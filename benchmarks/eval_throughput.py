@@ -1,4 +1,4 @@
-"""Evaluation throughput: episodes per minute of ``mv_bench.benchmark.evaluate`` with 1 and
+"""Evaluation throughput: episodes per minute of ``mv_bench.harness.evaluate`` with 1 and
 2 workers on a real BC checkpoint, and the 2-worker scaling efficiency rate2 / (2 rate1).
 
     python benchmarks/eval_throughput.py [--episodes 16] [--repeats 3]
@@ -49,7 +49,7 @@ def main():
     parser.add_argument("--episodes", type=int, default=16, help="episodes per evaluation (default 16)")
     parser.add_argument("--repeats", type=int, default=3, help="timed evaluations per worker count (default 3)")
     args = parser.parse_args()
-    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.harness.evaluate import evaluate
     from mv_bench.training.policy import CheckpointPolicy
 
     rates = {1: [], 2: []}

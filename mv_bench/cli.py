@@ -228,7 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     arguments that returns the exit code."""
     from mv_bench import export
     from mv_bench.analysis import features
-    from mv_bench.benchmark import report, runner, score, verify
+    from mv_bench.harness import runner, score, verify
+    from mv_bench.report import write as report
     from mv_bench.training.train import add_arguments as add_train_arguments
 
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")

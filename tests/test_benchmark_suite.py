@@ -10,11 +10,11 @@ import time
 import pytest
 
 from mv_bench import provenance
-from mv_bench.benchmark import records
-from mv_bench.benchmark import backends, runner
-from mv_bench.benchmark.jobs import Paths, train_device
-from mv_bench.benchmark.runner import GpuPool, RunError, plan, schedule, visible_gpus
-from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
+from mv_bench.harness import records
+from mv_bench.harness import backends, runner
+from mv_bench.harness.jobs import Paths, train_device
+from mv_bench.harness.runner import GpuPool, RunError, plan, schedule, visible_gpus
+from mv_bench.harness.suite import SuiteError, count_jobs, expand, load_suite
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, STACK_YAW_BOUNDS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -380,7 +380,7 @@ def test_run_without_gpus_refuses_gpu_training_in_one_line(tmp_path):
 # --------------------------------------------------------------------------------------
 HOLDER = r"""
 import sys, time
-from mv_bench.benchmark import lock
+from mv_bench.harness import lock
 lock.acquire(sys.argv[1], "a run that holds the folder")
 print("held", flush=True)
 time.sleep(600)
@@ -391,7 +391,7 @@ def test_a_second_run_is_refused_while_a_live_process_holds_the_folder_and_a_dea
         tmp_path):
     import subprocess
 
-    from mv_bench.benchmark import lock
+    from mv_bench.harness import lock
 
     results, work = tmp_path / "r", tmp_path / "w"
     suite = suite_file(tmp_path, demo_counts=[10], views=["multiview"])
@@ -424,7 +424,7 @@ def test_a_second_run_is_refused_while_a_live_process_holds_the_folder_and_a_dea
 
 
 def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, monkeypatch):
-    from mv_bench.benchmark import lock
+    from mv_bench.harness import lock
     from mv_bench.cli import main
 
     results, work = tmp_path / "r", tmp_path / "w"
@@ -465,7 +465,7 @@ def test_a_run_holds_its_folders_locks_until_it_ends_however_it_ends(tmp_path, m
 # progress
 # --------------------------------------------------------------------------------------
 def test_train_progress_counts_the_finished_epochs_in_the_jobs_log(tmp_path):
-    from mv_bench.benchmark.jobs import train_progress
+    from mv_bench.harness.jobs import train_progress
 
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"],
                                         train={"config": os.path.join(ROOT, "configs", "bc_quick.json"),
@@ -510,7 +510,7 @@ class EpochBackend(FakeBackend):
 def test_the_train_bar_moves_per_epoch(tmp_path, monkeypatch):
     import tqdm
 
-    from mv_bench.benchmark.jobs import train_progress
+    from mv_bench.harness.jobs import train_progress
 
     shown = {}
 

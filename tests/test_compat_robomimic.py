@@ -1,4 +1,4 @@
-"""Tests for mv_bench.compat.robomimic and the ``python -m mv_bench.robomimic`` launcher.
+"""Tests for mv_bench.compat.robomimic and the ``python -m mv_bench.robomimic_scripts`` launcher.
 
 They use robosuite's stock ``Lift`` task with ``Panda`` (default BASIC composite controller,
 OSC_POSE arm) and build envs the way robomimic does, from env metadata.
@@ -82,9 +82,9 @@ def replay_drift(env, episode, reset_to):
 
 
 def launch(*args, timeout=300):
-    """Run ``python -m mv_bench.robomimic ARGS`` with stdin closed."""
+    """Run ``python -m mv_bench.robomimic_scripts ARGS`` with stdin closed."""
     return subprocess.run(
-        [sys.executable, "-m", "mv_bench.robomimic", *args],
+        [sys.executable, "-m", "mv_bench.robomimic_scripts", *args],
         cwd=REPO_ROOT,
         stdin=subprocess.DEVNULL,
         capture_output=True,
@@ -284,7 +284,7 @@ def test_unknown_script_exits_2_with_one_line():
     result = launch("no_such_script")
     assert result.returncode == 2
     (line,) = launcher_stderr(result)
-    assert line.startswith("mv_bench.robomimic: error: unknown robomimic script 'no_such_script'")
+    assert line.startswith("mv_bench.robomimic_scripts: error: unknown robomimic script 'no_such_script'")
 
 
 def test_missing_dataset_exits_2(tmp_path):
@@ -292,7 +292,7 @@ def test_missing_dataset_exits_2(tmp_path):
     for args in (["--dataset", missing], [f"--dataset={missing}"]):
         result = launch("get_dataset_info", *args)
         assert result.returncode == 2
-        assert launcher_stderr(result) == [f"mv_bench.robomimic: error: --dataset {missing} does not exist"]
+        assert launcher_stderr(result) == [f"mv_bench.robomimic_scripts: error: --dataset {missing} does not exist"]
 
 
 def test_get_dataset_info(dataset):

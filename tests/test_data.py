@@ -104,13 +104,13 @@ def test_dart_demos_label_the_clean_expert_actions_and_replay_the_executed_ones(
 
 
 def test_robomimic_get_dataset_info_reads_it(lift_dataset):
-    proc = run("-m", "mv_bench.robomimic", "get_dataset_info", "--dataset", lift_dataset)
+    proc = run("-m", "mv_bench.robomimic_scripts", "get_dataset_info", "--dataset", lift_dataset)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "total transitions" in proc.stdout and "4_demos_train" in proc.stdout
 
 
 def test_robomimic_playback_with_actions_stays_on_the_recorded_states(lift_dataset):
-    proc = run("-m", "mv_bench.robomimic", "playback_dataset", "--dataset", lift_dataset, "--use-actions", "--n", "1")
+    proc = run("-m", "mv_bench.robomimic_scripts", "playback_dataset", "--dataset", lift_dataset, "--use-actions", "--n", "1")
     assert proc.returncode == 0, proc.stderr[-2000:]
     # robomimic warns on any inexact state; whatever it reports must be below 1e-5
     diverged = [float(x) for x in re.findall(r"diverged by ([0-9.e+-]+)", proc.stdout + proc.stderr)]

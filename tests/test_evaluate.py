@@ -1,4 +1,4 @@
-"""Tests for mv_bench.benchmark.evaluate (the evaluation engine) and batched inference in
+"""Tests for mv_bench.harness.evaluate (the evaluation engine) and batched inference in
 mv_bench.training.policy.
 
 Fixtures built here: a 4-demo MVDoor dataset of 10-step scripted reaches, a ``bc`` and a
@@ -18,7 +18,7 @@ from mv_bench import compat
 
 compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
 
-from mv_bench.benchmark.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate  # noqa: E402
+from mv_bench.harness.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate  # noqa: E402
 from mv_bench.data.collect import attempt_seeds  # noqa: E402
 from mv_bench.tasks import make_env  # noqa: E402
 from mv_bench.training import train as T  # noqa: E402
@@ -276,7 +276,7 @@ class KeyRecorder:
 
 
 def test_policy_keys_filter_what_the_policy_is_given_and_the_result_lists_them(tmp_path):
-    from mv_bench.benchmark.records import eval_result_fields
+    from mv_bench.harness.records import eval_result_fields
     from mv_bench.tasks import POLICY_KEYS
 
     for keys in (POLICY_KEYS, None):
@@ -316,7 +316,7 @@ class Poisoned:
 
 
 def test_a_non_finite_action_fails_its_episode_and_the_evaluation_goes_on(capsys):
-    from mv_bench.benchmark.evaluate import NON_FINITE_ACTION
+    from mv_bench.harness.evaluate import NON_FINITE_ACTION
 
     results = {}
     for workers in (1, 2):

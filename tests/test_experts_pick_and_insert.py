@@ -90,7 +90,7 @@ def test_expert_succeeds_in_95_percent_of_50_episodes(view, noisy):
     """The expert's success rate over 50 seeded episodes (``benchmarks/expert_success.py``'s
     seeds), without noise and with the benchmark's collection DART noise, is at least 95 %:
     a collection of N demos needs about N attempts, and the task is one the expert solves."""
-    from mv_bench.benchmark.suite import DEFAULTS
+    from mv_bench.harness.suite import DEFAULTS
 
     sigma = DEFAULTS["collect"]["dart_sigma"]
     noise = DARTNoise(sigma=sigma) if noisy and sigma > 0 else None

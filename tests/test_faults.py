@@ -149,7 +149,7 @@ def test_a_checkpoint_cut_short_or_with_flipped_bits_never_ends_in_a_traceback(s
 
 
 def test_a_record_or_suite_cut_short_is_a_one_line_error(tmp_path, capsys):
-    from mv_bench.benchmark import records
+    from mv_bench.harness import records
 
     runs = tmp_path / "runs"
     record = records.make_record("eval", "s", "eval/x", "door", "h", 1.0, episodes=1, successes=0)

@@ -8,9 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from mv_bench.benchmark import findings as FD
-from mv_bench.benchmark import findings_render as FR
-from mv_bench.benchmark import records, report
+from mv_bench.report import findings as FD
+from mv_bench.report import findings_render as FR
+from mv_bench.harness import records
+from mv_bench.report import write as report
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 
 SUITE = "synthetic"

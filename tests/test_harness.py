@@ -13,7 +13,7 @@ import time
 import pytest
 
 from mv_bench import provenance
-from mv_bench.benchmark import lock, records
+from mv_bench.harness import lock, records
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMOKE = os.path.join(ROOT, "configs", "suites", "smoke.json")

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mv_bench.benchmark import findings, findings_render, heldout, jobs, records, report
-from mv_bench.benchmark.suite import SuiteError, count_jobs, expand, load_suite
+from mv_bench.harness import jobs, records
+
+from mv_bench.report import findings, findings_render, heldout, write as report
+from mv_bench.harness.suite import SuiteError, count_jobs, expand, load_suite
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mv_bench.benchmark import page_check, records, report
+from mv_bench.harness import records
+
+from mv_bench.report import page_check, write as report
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
 
 SUITE = "testsuite"

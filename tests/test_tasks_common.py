@@ -75,7 +75,7 @@ def test_collected_demo_replays_through_robomimic(task, tmp_path):
     collect(task, "multiview", 1, out, seed=1, counts=(), progress=False)
     report = validate(out, replay_demos=1)
     assert report.ok, report.text()
-    proc = subprocess.run([sys.executable, "-m", "mv_bench.robomimic", "playback_dataset", "--dataset", out,
+    proc = subprocess.run([sys.executable, "-m", "mv_bench.robomimic_scripts", "playback_dataset", "--dataset", out,
                            "--use-actions", "--n", "1"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     import re

@@ -569,14 +569,14 @@ def test_a_damaged_foreign_or_other_task_checkpoint_is_a_one_line_refusal(traine
         assert message in res.stderr
     assert not os.path.exists(tmp_path / "results" / "runs")  # no record of a refused evaluation
     # in another view than its training view it is scored, and the record says where it was trained
-    from mv_bench.benchmark.score import score
+    from mv_bench.harness.score import score
 
     record = score(good, "door", "fixed", name="door_m", episodes=1, results=str(tmp_path / "results"), progress=False)
     assert record["train_view"] == "multiview" and record["eval_view"] == "fixed"
 
 
 def run_launcher(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "mv_bench.robomimic", *args], cwd=REPO_ROOT,
+    return subprocess.run([sys.executable, "-m", "mv_bench.robomimic_scripts", *args], cwd=REPO_ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 

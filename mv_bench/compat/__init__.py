@@ -1,7 +1,7 @@
 """The one boundary between mv_bench and robomimic 0.3.0: every adaptation lives here.
 
 :func:`apply` makes all of them, once per process; mv_bench's entry points (the CLI, the
-``python -m mv_bench.robomimic`` launcher, training, checkpoint loading) call it before
+``python -m mv_bench.robomimic_scripts`` launcher, training, checkpoint loading) call it before
 robomimic builds an env or a policy.
 
 * :mod:`mv_bench.compat.robomimic`: fixes for robosuite 1.5 / mujoco 3 / torch >= 2.6

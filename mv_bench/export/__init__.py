@@ -28,8 +28,8 @@ def add_arguments(parser) -> None:
 
 def suite_datasets(suite_path: str, work: str | None = None) -> list:
     """``(task, view, path)`` of every dataset the suite's collect jobs write."""
-    from mv_bench.benchmark.jobs import Paths
-    from mv_bench.benchmark.suite import expand, load_suite
+    from mv_bench.harness.jobs import Paths
+    from mv_bench.harness.suite import expand, load_suite
 
     suite = load_suite(suite_path)
     paths = Paths(suite=suite.name, work=os.path.abspath(work or os.path.join("data", "suites", suite.name)),
@@ -39,7 +39,7 @@ def suite_datasets(suite_path: str, work: str | None = None) -> list:
 
 
 def run(args) -> int:
-    from mv_bench.benchmark.suite import SuiteError
+    from mv_bench.harness.suite import SuiteError
     from mv_bench.export.lerobot import ExportError, export_lerobot
 
     try:

@@ -11,7 +11,7 @@ episode.
 ``act_batch(obs_list)`` takes the observations of several envs (one each, possibly of
 different episodes) and returns their actions as one float64 array (B, action_dim): one
 network pass instead of B. A policy that has it must be stateless across steps (plain,
-non-RNN BC), since one instance serves every env; ``mv_bench.benchmark.evaluate`` uses it
+non-RNN BC), since one instance serves every env; ``mv_bench.harness.evaluate`` uses it
 when it is there and otherwise builds one policy per env.
 
 * :class:`CheckpointPolicy`: a robomimic checkpoint (``bc`` from ``mv-bench train

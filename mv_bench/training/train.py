@@ -5,7 +5,7 @@
         [--patience 30] [--init SOURCE] [--device cpu|cuda] [--batching auto|vmap|loop] [--resume]
 
 The config is robomimic's ``config_factory("bc")`` JSON (``configs/bc_paper.json``); the
-same file trains with robomimic's own loop (``python -m mv_bench.robomimic train``). What
+same file trains with robomimic's own loop (``python -m mv_bench.robomimic_scripts train``). What
 this trainer adds:
 
 * **Ensembles** (``--ensemble N``, default 5 as in the paper), trained as one batched model
@@ -39,7 +39,7 @@ this trainer adds:
   final checkpoint), so one run gives the own-view success along its epochs.
 * **Checkpoints** robomimic can load: ``DIR/model_best.pth``, written with robomimic's
   checkpoint layout; algo ``bc`` for a single policy, ``bc_ensemble`` for an ensemble
-  (``python -m mv_bench.robomimic run_trained_agent --agent DIR/model_best.pth`` rolls
+  (``python -m mv_bench.robomimic_scripts run_trained_agent --agent DIR/model_best.pth`` rolls
   either out). ``DIR/config.json`` is the run's full config (with the first-layer init
   source), ``DIR/log.jsonl`` one line per epoch (train/validation losses, the
   members' validation spread), ``DIR/summary.json`` the result.

@@ -28,7 +28,7 @@ A suite file (``configs/suites/quick.json``) names only what differs from
     eval          {episodes, env_seed, workers, lanes, videos}: every policy sees the same
                   ``episodes`` initial conditions, reset seeds episode_seeds(env_seed);
                   ``lanes`` envs are stepped together, their observations one batch for
-                  the policy, in ``workers`` processes (see mv_bench.benchmark.evaluate)
+                  the policy, in ``workers`` processes (see mv_bench.harness.evaluate)
     ood           null, or {demos, yaw_ranges, episodes, train_views}: the policies trained
                   on ``demos`` demos are evaluated in the multiview task with base yaws drawn
                   from each [lo, hi] of ``yaw_ranges`` (radians)
@@ -48,8 +48,8 @@ import math
 import os
 import re
 
-from mv_bench.benchmark.evaluate import LANES
-from mv_bench.benchmark.records import KINDS
+from mv_bench.harness.evaluate import LANES
+from mv_bench.harness.records import KINDS
 
 
 #: every suite key and its default

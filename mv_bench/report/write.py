@@ -2,14 +2,14 @@
 
     mv-bench report [--runs results/runs] [--out results] [--suite NAME] [--mixed-code]
 
-Input: the ``eval`` run records under ``--runs`` (see :mod:`mv_bench.benchmark.records`).
+Input: the ``eval`` run records under ``--runs`` (see :mod:`mv_bench.harness.records`).
 Output, in ``--out``::
 
     leaderboard.md        provenance line, the leaderboard and the view-robustness table
     findings.md           the paper's findings F1-F4: per-seed paired differences, mean
                           ± 2 SE and a verdict by the rules of docs/benchmark.md
-                          (:mod:`mv_bench.benchmark.findings`); with view sets, also the
-                          held-out questions H1, H2 (:mod:`mv_bench.benchmark.heldout`)
+                          (:mod:`mv_bench.report.findings`); with view sets, also the
+                          held-out questions H1, H2 (:mod:`mv_bench.report.heldout`)
     leaderboard.csv       one row per (suite, task, policy, train_view, eval_view, demos)
     robustness.csv        one row per (suite, task, policy, demos)
     training.csv          one row per trained policy (the ``train`` records): epochs, best
@@ -32,9 +32,9 @@ view-robustness score of a policy is its OOD success averaged over the yaw range
 weighted by range width: per range the mean over seeds, then sum(width * mean) /
 sum(width), i.e. the area under the success-vs-yaw step curve over the total width.
 Beside it, each policy's interpolation and extrapolation scores: its OOD success between
-its training yaws and outside them, mean ± 2 SE over seeds (:mod:`mv_bench.benchmark.heldout`
+its training yaws and outside them, mean ± 2 SE over seeds (:mod:`mv_bench.report.heldout`
 defines them); with view-set policies (held-out-view suites) a plot per task marks each
-policy's training yaws (:mod:`mv_bench.benchmark.heldout_plot`).
+policy's training yaws (:mod:`mv_bench.report.heldout_plot`).
 
 Code. Every table holds records of one code fingerprint (:mod:`mv_bench.provenance`):
 records made by different code are refused, unless ``--mixed-code``, which keeps the
@@ -44,12 +44,12 @@ The provenance block names the fingerprints and commits.
 Video paths in records are relative to the results folder; the page links them relative
 to ``--out``, so ``--out`` should be that folder (the default).
 
-Modules (in mv_bench.benchmark), each of the outputs rendered from one row model:
+Modules (in mv_bench.report), each of the outputs rendered from one row model:
 
-    report_model    the rows and their statistics (the rules above)
-    report_text     the tables' headers, notes and cells; leaderboard.md; the CSV files
-    report_plots    plots/*.png
-    report_page     index.html: the same tables in HTML, plots, videos, feature analyses
+    model           the rows and their statistics (the rules above)
+    text            the tables' headers, notes and cells; leaderboard.md; the CSV files
+    plots           plots/*.png
+    page            index.html: the same tables in HTML, plots, videos, feature analyses
     findings        F1-F4; findings_render: findings.md and the page's Findings section
     heldout         interpolation / extrapolation scores, the held-out questions H1 and H2;
                     heldout_plot: their plot
@@ -60,16 +60,16 @@ from __future__ import annotations
 import os
 import sys
 
-from mv_bench.benchmark import findings as _findings
-from mv_bench.benchmark import findings_render as _findings_render
-from mv_bench.benchmark import heldout as _heldout
-from mv_bench.benchmark.records import RecordError, load_records
-from mv_bench.benchmark.report_model import (LEADERBOARD_FIELDS, POLICY_NAMES, ROBUSTNESS_FIELDS, TRAINING_FIELDS,
+from mv_bench.report import findings as _findings
+from mv_bench.report import findings_render as _findings_render
+from mv_bench.report import heldout as _heldout
+from mv_bench.harness.records import RecordError, load_records
+from mv_bench.report.model import (LEADERBOARD_FIELDS, POLICY_NAMES, ROBUSTNESS_FIELDS, TRAINING_FIELDS,
                                              check, label, leaderboard, ood_curves, provenance, robustness, training,
                                              wilson_interval)
-from mv_bench.benchmark.report_page import page
-from mv_bench.benchmark.report_plots import make_plots
-from mv_bench.benchmark.report_text import VIEW_NAMES, markdown, write_csv
+from mv_bench.report.page import page
+from mv_bench.report.plots import make_plots
+from mv_bench.report.text import VIEW_NAMES, markdown, write_csv
 from mv_bench.provenance import code_identity, commit_text
 
 PROG = "mv-bench report"
@@ -111,7 +111,7 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     markdown text), the paths ``leaderboard_md_path``, ``leaderboard_csv``,
     ``robustness_csv``, ``training_csv``, ``index_html`` and ``plots`` (list), and the rows
     ``leaderboard``, ``robustness`` and ``training``; ``findings`` (the model of
-    :func:`mv_bench.benchmark.findings.findings`) and ``findings_md`` (its path). Raises
+    :func:`mv_bench.report.findings.findings`) and ``findings_md`` (its path). Raises
     :class:`ReportError` with no eval records, :class:`RecordError` for a file that is not
     a usable record, OSError when ``out_dir`` cannot be written."""
     everything = load_records(runs_dir, suite=suite)
@@ -179,7 +179,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m mv_bench.benchmark.report``: the same as ``mv-bench report``."""
+    """``python -m mv_bench.report.write``: the same as ``mv-bench report``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog=PROG, description="Leaderboard tables, plots and an HTML page")

@@ -14,7 +14,7 @@ Each part of a finding is one per-seed quantity (for F1, F2, F4 the paired diffe
 ``d_s`` = π_m's success rate − π_f's, seed s, on the same episodes; for F3 a contrast
 within one policy over yaw ranges), summarised as mean ± 2 SE over seeds, SE =
 sd(ddof=1)/sqrt(n), and given a verdict by its rule. This module is statistics and the
-data model only; :mod:`mv_bench.benchmark.findings_render` writes it as Markdown and HTML.
+data model only; :mod:`mv_bench.report.findings_render` writes it as Markdown and HTML.
 """
 from __future__ import annotations
 

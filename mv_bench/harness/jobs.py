@@ -25,9 +25,9 @@ import os
 import shutil
 import time
 
-from mv_bench.benchmark import records
+from mv_bench.harness import records
 from mv_bench.io import atomic_path, file_sha256
-from mv_bench.benchmark.suite import Job
+from mv_bench.harness.suite import Job
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,11 +183,11 @@ def evaluate_condition(policy_factory, task: str, eval_view: str, yaw_range, epi
                        workers: int, lanes: int, results: str, suite: str, job_id: str, videos: bool,
                        progress: bool, observations: str = "policy") -> dict:
     """Evaluate ``policy_factory()``'s policy in one condition (``eval_view``, and base yaws
-    in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.benchmark.evaluate.evaluate`,
+    in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.harness.evaluate.evaluate`,
     giving it the ``observations`` (:data:`OBSERVATIONS`), its GIFs (``videos``) in
     ``<results>/videos/<suite>/``; returns the record's result fields
     (:func:`records.eval_result_fields`)."""
-    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.harness.evaluate import evaluate
     from mv_bench.tasks import POLICY_KEYS
 
     if observations not in OBSERVATIONS:

@@ -1,17 +1,17 @@
 """The report's row model and its statistics, from the eval and train records: the
 leaderboard rows (mean over seeds, 2σ band, Wilson interval), the OOD curves and the
 view-robustness rows made from them, the training rows and the provenance of the records.
-The rules are in :mod:`mv_bench.benchmark.report`'s docstring. Everything the report
-writes (:mod:`~mv_bench.benchmark.report_text`, :mod:`~mv_bench.benchmark.report_plots`,
-:mod:`~mv_bench.benchmark.report_page`) is rendered from these rows.
+The rules are in :mod:`mv_bench.report.write`'s docstring. Everything the report
+writes (:mod:`~mv_bench.report.text`, :mod:`~mv_bench.report.plots`,
+:mod:`~mv_bench.report.page`) is rendered from these rows.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from mv_bench.benchmark import heldout as _heldout
-from mv_bench.benchmark.records import RecordError
-from mv_bench.benchmark.suite import policy_name
+from mv_bench.report import heldout as _heldout
+from mv_bench.harness.records import RecordError
+from mv_bench.harness.suite import policy_name
 
 #: the paper's names for the suite's BC policies
 POLICY_NAMES = {"bc_multiview": "π_m", "bc_fixed": "π_f"}
@@ -149,7 +149,7 @@ def robustness(curves: dict) -> list:
     """View-robustness rows (dicts with :data:`ROBUSTNESS_FIELDS`) from :func:`ood_curves`:
     the width-weighted mean of the per-range mean success (None when every range has zero
     width), the training yaws, and the interpolation and extrapolation scores
-    (:func:`mv_bench.benchmark.heldout.scores`), sorted like the leaderboard."""
+    (:func:`mv_bench.report.heldout.scores`), sorted like the leaderboard."""
     rows = []
     for (suite, task, policy, train_view, demos), curve in curves.items():
         points = curve["points"]

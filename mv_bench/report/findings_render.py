@@ -1,13 +1,13 @@
 """``findings.md`` and the Findings section of ``index.html``, both from the one model of
-:mod:`mv_bench.benchmark.findings` (a list of :class:`~mv_bench.benchmark.findings.SuiteFindings`).
+:mod:`mv_bench.report.findings` (a list of :class:`~mv_bench.report.findings.SuiteFindings`).
 
 The table of a finding has one row per part, its cells defined once (:func:`part_cells`)
 and formatted for Markdown or HTML.
 """
 from __future__ import annotations
 
-from mv_bench.benchmark import findings as FD
-from mv_bench.benchmark.markup import escape, html_table, md_cell, md_table
+from mv_bench.report import findings as FD
+from mv_bench.report.markup import escape, html_table, md_cell, md_table
 
 TITLE = "Findings: does the paper's finding reproduce?"
 PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per seed", "Mean", "2 SE", "Mean ± 2 SE",

@@ -1,9 +1,9 @@
 """Where ``mv-bench run`` runs its jobs: ``submit(job, gpu)`` -> a
 ``concurrent.futures.Future`` of the job's record path; ``gpu`` is the
-:class:`~mv_bench.benchmark.runner.GpuPool` index the scheduler gave the job (None: no GPU).
+:class:`~mv_bench.harness.runner.GpuPool` index the scheduler gave the job (None: no GPU).
 
 * :class:`LocalBackend`: each job in a fresh Python process (``python -m
-  mv_bench.benchmark.runner --job ...``), which writes its record and its log.
+  mv_bench.harness.runner --job ...``), which writes its record and its log.
 * :class:`RayBackend`: each job as a Ray task, on a local or a given Ray cluster.
 """
 from __future__ import annotations
@@ -18,9 +18,9 @@ import subprocess
 import sys
 import threading
 
-from mv_bench.benchmark import records
-from mv_bench.benchmark.jobs import Paths, execute
-from mv_bench.benchmark.suite import Job
+from mv_bench.harness import records
+from mv_bench.harness.jobs import Paths, execute
+from mv_bench.harness.suite import Job
 
 
 class RunError(Exception):
@@ -50,7 +50,7 @@ class LocalBackend:
     def _run(self, job: Job, gpu) -> str:
         log = self.paths.log(job)
         os.makedirs(os.path.dirname(log), exist_ok=True)
-        cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
+        cmd = [sys.executable, "-m", "mv_bench.harness.runner", "--job", json.dumps(job.to_dict()),
                "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus),
                    CUDA_VISIBLE_DEVICES="" if gpu is None else self.gpus[gpu])

@@ -62,7 +62,7 @@ while the episode could still be one of the two.
 Ctrl-C, an exception or a worker that fails stops every worker; a worker that dies
 raises RuntimeError naming it and its exit status.
 
-The envs and workers are :mod:`mv_bench.benchmark.envs`; here are the lanes' schedule
+The envs and workers are :mod:`mv_bench.harness.envs`; here are the lanes' schedule
 (:class:`_Schedule`), each episode's bookkeeping (:class:`_Episodes`) and the result.
 """
 from __future__ import annotations
@@ -73,7 +73,7 @@ import time
 
 import numpy as np
 
-from mv_bench.benchmark.envs import CONSTRUCTION_SEED, Refused, open_lanes
+from mv_bench.harness.envs import CONSTRUCTION_SEED, Refused, open_lanes
 
 #: default number of lanes (env slots stepped in lockstep); results depend on it in the
 #: last bits of the policy's batched inference, so keep it fixed when comparing runs

@@ -1,7 +1,7 @@
 """The report's plots (matplotlib, Agg), from the rows and OOD curves of
-:mod:`mv_bench.benchmark.report_model`: per task success vs demos (Fig. 6 style) and OOD
+:mod:`mv_bench.report.model`: per task success vs demos (Fig. 6 style) and OOD
 success vs base yaw (Fig. 9), and where view-set policies are, the held-out-view plot of
-:mod:`mv_bench.benchmark.heldout_plot`. :func:`make_plots` decides which to draw.
+:mod:`mv_bench.report.heldout_plot`. :func:`make_plots` decides which to draw.
 """
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import re
 
 import numpy as np
 
-from mv_bench.benchmark.heldout_plot import plot_heldout
-from mv_bench.benchmark.report_model import demos_order, label, policy_order, view_order
+from mv_bench.report.heldout_plot import plot_heldout
+from mv_bench.report.model import demos_order, label, policy_order, view_order
 
 _POLICY_TEX = {"bc_multiview": r"$\pi_m$", "bc_fixed": r"$\pi_f$"}
 _VIEW_TEX = {"multiview": r"$\mathcal{T}_m$", "fixed": r"$\mathcal{T}_f$"}
@@ -164,7 +164,7 @@ def make_plots(plot_dir: str, rows: list, curves: dict) -> list:
     curves (and one per task whose OOD curves are all outside policies). Outside policies
     of a task (any suite) join that task's plots. Where a (suite, task, demos) has view-set
     policies (records with ``train_yaws``), also its held-out-view plot
-    (:func:`mv_bench.benchmark.heldout_plot.plot_heldout`)."""
+    (:func:`mv_bench.report.heldout_plot.plot_heldout`)."""
     os.makedirs(plot_dir, exist_ok=True)
     out = []
     bc = [w for w in rows if w["demos"] is not None]

@@ -11,7 +11,7 @@ GPUs (``--gpus``, default: the CUDA GPUs this process sees). Training jobs take
 a GPU); the other jobs run on the CPU:
 
 * **local** (default): each job is a fresh Python process (``python -m
-  mv_bench.benchmark.runner``), its output in ``<work>/logs/<job>.log``; it writes its
+  mv_bench.harness.runner``), its output in ``<work>/logs/<job>.log``; it writes its
   own record. A job process dies with the runner (Linux ``PR_SET_PDEATHSIG``). It sees
   only the GPU it was given (``CUDA_VISIBLE_DEVICES``), or none.
 * **ray** (``pip install -e .[ray]``): each job is a Ray task with ``num_cpus`` = its
@@ -57,11 +57,11 @@ import sys
 import time
 
 from mv_bench import provenance
-from mv_bench.benchmark import lock, records
-from mv_bench.benchmark.backends import LocalBackend, RayBackend, RunError
-from mv_bench.benchmark.jobs import Paths, execute, train_progress
-from mv_bench.benchmark.records import KINDS
-from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
+from mv_bench.harness import lock, records
+from mv_bench.harness.backends import LocalBackend, RayBackend, RunError
+from mv_bench.harness.jobs import Paths, execute, train_progress
+from mv_bench.harness.records import KINDS
+from mv_bench.harness.suite import Job, SuiteError, count_jobs, expand, load_suite
 
 PROG = "mv-bench run"
 BACKENDS = ("local", "ray")
@@ -250,7 +250,7 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
     message}, "skipped": [ids whose dependency failed]}.
 
     ``progress``: a bar per job kind. With ``epochs`` (``job -> (epochs finished, most
-    epochs)`` of a train job, :func:`mv_bench.benchmark.jobs.train_progress`) the train
+    epochs)`` of a train job, :func:`mv_bench.harness.jobs.train_progress`) the train
     bar counts epochs, read every ``poll_s`` seconds while training jobs run (a job that
     ends, early stopped or failed, counts all of its epochs), and says how many of its
     jobs are done."""
@@ -340,7 +340,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input or
-    the results or work folder in use by another run (:mod:`mv_bench.benchmark.lock`:
+    the results or work folder in use by another run (:mod:`mv_bench.harness.lock`:
     held from before the records are read until this returns, however it ends)."""
     with contextlib.ExitStack() as held:
         return _run(args, held)
@@ -417,7 +417,7 @@ def _run(args, held: contextlib.ExitStack) -> int:
     finally:
         backend.shutdown()
     if not args.no_report:
-        from mv_bench.benchmark.report import write_report
+        from mv_bench.report.write import write_report
 
         report = write_report(paths.runs, paths.results, suite=suite.name)
         print(report["leaderboard_md"])
@@ -454,7 +454,7 @@ def _check_gpus(todo: list, gpus: int, where: str) -> None:
 
 def _job_main(argv=None) -> int:
     """The local backend's job process: run one job and write its record."""
-    parser = argparse.ArgumentParser(prog="python -m mv_bench.benchmark.runner")
+    parser = argparse.ArgumentParser(prog="python -m mv_bench.harness.runner")
     parser.add_argument("--job", required=True)
     parser.add_argument("--paths", required=True)
     parser.add_argument("--resume-job", action="store_true")

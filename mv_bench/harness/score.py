@@ -27,8 +27,8 @@ import re
 import sys
 import time
 
-from mv_bench.benchmark import records
-from mv_bench.benchmark.jobs import OBSERVATIONS
+from mv_bench.harness import records
+from mv_bench.harness.jobs import OBSERVATIONS
 
 PROG = "mv-bench eval"
 SUITE = "outside"
@@ -76,12 +76,12 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
           workers: int = 1, yaw_range=None, results: str = "results", videos: bool = False,
           progress: bool = True, observations: str = "policy") -> dict:
     """Evaluate policy ``spec`` and write its record; returns the record. The policy is
-    given the ``observations`` of :data:`mv_bench.benchmark.jobs.OBSERVATIONS`: the policy
+    given the ``observations`` of :data:`mv_bench.harness.jobs.OBSERVATIONS`: the policy
     observations only (``"policy"``), or all of them (``"all"``; the record is marked
     ``privileged``)."""
-    from mv_bench.benchmark.evaluate import LANES
-    from mv_bench.benchmark.jobs import evaluate_condition
-    from mv_bench.benchmark.suite import condition_name, config_hash
+    from mv_bench.harness.evaluate import LANES
+    from mv_bench.harness.jobs import evaluate_condition
+    from mv_bench.harness.suite import condition_name, config_hash
     from mv_bench.tasks import VIEWS, UnknownTaskError, env_name
 
     try:
@@ -148,7 +148,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from mv_bench.benchmark.evaluate import NON_FINITE_ACTION
+    from mv_bench.harness.evaluate import NON_FINITE_ACTION
 
     try:
         record = score(args.policy, args.task, args.view, name=args.name, episodes=args.episodes,

@@ -1,11 +1,11 @@
 """The held-out-view plot: success against base yaw, one panel per policy, with the
-policy's training yaws marked (the statistics are :mod:`mv_bench.benchmark.heldout`'s;
-``mv_bench.benchmark.report_plots.make_plots`` decides when to draw it)."""
+policy's training yaws marked (the statistics are :mod:`mv_bench.report.heldout`'s;
+``mv_bench.report.plots.make_plots`` decides when to draw it)."""
 from __future__ import annotations
 
 import numpy as np
 
-from mv_bench.benchmark import heldout
+from mv_bench.report import heldout
 
 
 def plot_heldout(path: str, title: str, entries: list) -> None:

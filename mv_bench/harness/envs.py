@@ -1,7 +1,7 @@
 """The envs of an evaluation's lanes: in this process (:class:`LocalLanes`) or in
 spawn-context worker processes (:class:`WorkerLanes`), each answering ``run({lane: (op,
 arg)})`` with ``{lane: result}`` (see :func:`_env_op`). Every env is built with
-:data:`CONSTRUCTION_SEED` (see :mod:`mv_bench.benchmark.evaluate`).
+:data:`CONSTRUCTION_SEED` (see :mod:`mv_bench.harness.evaluate`).
 
 Workers import ``mv_bench`` (not torch) and build their envs; Ctrl-C, an exception or a
 worker that fails stops every worker, and a worker that dies raises RuntimeError naming

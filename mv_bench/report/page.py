@@ -1,6 +1,6 @@
 """The report's ``index.html``, from the same rows as its text files
-(:mod:`mv_bench.benchmark.report_model`, cells from :mod:`mv_bench.benchmark.report_text`)
-and the findings' section (:mod:`mv_bench.benchmark.findings_render`): provenance, findings,
+(:mod:`mv_bench.report.model`, cells from :mod:`mv_bench.report.text`)
+and the findings' section (:mod:`mv_bench.report.findings_render`): provenance, findings,
 the leaderboard, view-robustness and training tables, the plots, the rollout GIFs and the
 learned-feature analyses under ``<out>/features/``. Every link is relative to the page.
 """
@@ -9,12 +9,12 @@ from __future__ import annotations
 import glob
 import os
 
-from mv_bench.benchmark import findings_render as _findings_render
-from mv_bench.benchmark.markup import escape as _e
-from mv_bench.benchmark.markup import href as _href
-from mv_bench.benchmark.markup import html_table as _html_table
-from mv_bench.benchmark.report_model import demos_order, policy_order, view_order
-from mv_bench.benchmark.report_text import (DASH, HELDOUT_NOTE, LEADERBOARD_HEADER, LEADERBOARD_NOTE,
+from mv_bench.report import findings_render as _findings_render
+from mv_bench.report.markup import escape as _e
+from mv_bench.report.markup import href as _href
+from mv_bench.report.markup import html_table as _html_table
+from mv_bench.report.model import demos_order, policy_order, view_order
+from mv_bench.report.text import (DASH, HELDOUT_NOTE, LEADERBOARD_HEADER, LEADERBOARD_NOTE,
                                             ROBUSTNESS_HEADER, ROBUSTNESS_NOTE, code_text, commit_text, hardware_text,
                                             leaderboard_cells, robustness_cells)
 

@@ -1,4 +1,4 @@
-"""Run one of robomimic's own scripts on this stack: ``python -m mv_bench.robomimic SCRIPT [ARGS]``.
+"""Run one of robomimic's own scripts on this stack: ``python -m mv_bench.robomimic_scripts SCRIPT [ARGS]``.
 
 The launcher imports :mod:`mv_bench` (registering its robots and tasks with robosuite),
 applies :func:`mv_bench.compat.apply` (robomimic's fixes, mv_bench's models), and runs
@@ -16,7 +16,7 @@ import sys
 
 SCRIPTS = ("train", "get_dataset_info", "playback_dataset", "run_trained_agent", "dataset_states_to_obs")
 INPUT_PATH_OPTIONS = ("--dataset", "--agent", "--config")
-USAGE = "usage: python -m mv_bench.robomimic {%s} [ARGS]" % ",".join(SCRIPTS)
+USAGE = "usage: python -m mv_bench.robomimic_scripts {%s} [ARGS]" % ",".join(SCRIPTS)
 
 
 def missing_input_path(args):
@@ -37,12 +37,12 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] not in SCRIPTS:
         problem = "unknown robomimic script %r" % argv[0] if argv else "no robomimic script given"
-        print("mv_bench.robomimic: error: %s; %s" % (problem, USAGE), file=sys.stderr)
+        print("mv_bench.robomimic_scripts: error: %s; %s" % (problem, USAGE), file=sys.stderr)
         return 2
     script, args = argv[0], argv[1:]
     missing = missing_input_path(args)
     if missing:
-        print("mv_bench.robomimic: error: %s %s does not exist" % missing, file=sys.stderr)
+        print("mv_bench.robomimic_scripts: error: %s %s does not exist" % missing, file=sys.stderr)
         return 2
 
     import mv_bench  # noqa: F401  (registers mv_bench robots and tasks with robosuite)

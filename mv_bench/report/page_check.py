@@ -1,6 +1,6 @@
 """Screenshot a local HTML file with headless Chromium, to see a report page as a reader would.
 
-    python -m mv_bench.benchmark.page_check results/index.html out.png [--width 1280] [--height 2000]
+    python -m mv_bench.report.page_check results/index.html out.png [--width 1280] [--height 2000]
 
 Chromium runs offline-minded (no sync, component updates, background networking or QUIC)
 with a fresh temporary profile that is deleted afterwards.
@@ -68,7 +68,7 @@ def screenshot(html_path: str, png_path: str, width: int = 1280, height: int = 2
 
 def main(argv=None) -> int:
     """The command line: screenshot HTML to PNG, print the PNG path; exit 2 on failure."""
-    parser = argparse.ArgumentParser(prog="python -m mv_bench.benchmark.page_check",
+    parser = argparse.ArgumentParser(prog="python -m mv_bench.report.page_check",
                                      description="Screenshot a local HTML file with headless Chromium")
     parser.add_argument("html", help="the HTML file")
     parser.add_argument("png", help="where to write the screenshot")

@@ -43,7 +43,7 @@ import tempfile
 import numpy as np
 
 from mv_bench import provenance
-from mv_bench.benchmark.records import RecordError, load_records
+from mv_bench.harness.records import RecordError, load_records
 from mv_bench.io import file_sha256
 
 PROG = "mv-bench verify"
@@ -78,7 +78,7 @@ def _made_by(record: dict) -> str:
 
 def verify_collect(record: dict, demos: int, workers: int, progress: bool) -> Check:
     """Collect the first ``demos`` demos of ``record``'s job again and compare digests."""
-    from mv_bench.benchmark.jobs import collect_dataset
+    from mv_bench.harness.jobs import collect_dataset
     from mv_bench.data.dataset import episode_digests
 
     job = record["job"]
@@ -137,7 +137,7 @@ def verify_eval(folder: str, record: dict, trains: dict, workers: int, return_to
     """Evaluate the record's policy again in its condition and compare every episode."""
     import torch
 
-    from mv_bench.benchmark.jobs import evaluate_condition
+    from mv_bench.harness.jobs import evaluate_condition
     from mv_bench.training.policy import CheckpointPolicy
 
     job, p = record["job"], record.get("params")

@@ -1,5 +1,5 @@
 """Tables and escaping in Markdown and HTML, shared by the report's files and page and the
-findings' (:mod:`mv_bench.benchmark.findings_render`): each makes its rows' cells and
+findings' (:mod:`mv_bench.report.findings_render`): each makes its rows' cells and
 renders them with these, so a table is written one way."""
 from __future__ import annotations
 

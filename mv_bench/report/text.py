@@ -1,15 +1,15 @@
-"""The report's tables as text, from the rows of :mod:`mv_bench.benchmark.report_model`:
+"""The report's tables as text, from the rows of :mod:`mv_bench.report.model`:
 ``leaderboard.md`` (:func:`markdown`), the CSV files (:func:`write_csv`), and the tables'
 headers, notes and cells, defined once here and formatted for Markdown (the default) or,
-by :mod:`mv_bench.benchmark.report_page`, for HTML.
+by :mod:`mv_bench.report.page`, for HTML.
 """
 from __future__ import annotations
 
 import csv
 
-from mv_bench.benchmark import heldout as _heldout
-from mv_bench.benchmark.markup import md_table
-from mv_bench.benchmark.report_model import label
+from mv_bench.report import heldout as _heldout
+from mv_bench.report.markup import md_table
+from mv_bench.report.model import label
 from mv_bench.provenance import commit_text
 
 #: the paper's names for the evaluation views

@@ -20,20 +20,20 @@ Per seed (one trained policy), a class's score is the seed's OOD success over th
 ranges weighted by range width (the view-robustness score restricted to the class; with
 equal widths, the plain mean of the ranges' rates). A seed without a record for every
 range of the class is left out of it. The scores are then summarised over seeds as mean
-± 2 SE, SE = sd(ddof=1) / √n (:func:`mv_bench.benchmark.findings.mean_se`); no SE with
+± 2 SE, SE = sd(ddof=1) / √n (:func:`mv_bench.report.findings.mean_se`); no SE with
 one seed.
 
 The held-out questions (:func:`questions`; docs/benchmark.md, "Held-out questions and
 their verdict rules") compare each view set S with π_m, per BC seed: H1 over the ranges
 that are interpolation for both, H2 over those that are extrapolation for both, by the
-bounded-loss rule at δ. They are :class:`~mv_bench.benchmark.findings.Finding` objects
+bounded-loss rule at δ. They are :class:`~mv_bench.report.findings.Finding` objects
 with ``source`` "Question", so ``findings.md`` lists them after the paper's findings.
 
 This module is statistics only; the report's tables, plots and findings use it.
 """
 from __future__ import annotations
 
-from mv_bench.benchmark.findings import BOUNDED_LOSS, PI_M, QUESTION, TASK_NAMES, Z, Finding, Part, mean_se
+from mv_bench.report.findings import BOUNDED_LOSS, PI_M, QUESTION, TASK_NAMES, Z, Finding, Part, mean_se
 
 #: tolerance for comparing a range's midpoint with the hull (radians)
 YAW_TOL = 1e-6
@@ -44,7 +44,7 @@ SCORE_FIELDS = tuple(f"{c}{tail}" for c in CLASSES for tail in ("", "_2se", "_ra
 
 
 def training_yaws(curve: dict) -> dict | None:
-    """The training yaws of an OOD curve (``mv_bench.benchmark.report.ood_curves``):
+    """The training yaws of an OOD curve (``mv_bench.report.model.ood_curves``):
     {"yaws": [...]} for a discrete set (a view set's ``train_yaws``, or a single yaw:
     ``train_yaw_range`` [y, y]), {"range": (lo, hi)} for a continuous arc; None when the
     records name none (an outside policy) or disagree."""
@@ -167,7 +167,7 @@ def set_part(curve_set: dict, curve_m: dict, kind: str, label: str, task: str, d
 
 def questions(curves: dict) -> list:
     """H1 and H2 (finished :class:`Finding`, ``source`` "Question") for one suite's OOD
-    curves (:func:`mv_bench.benchmark.report_model.ood_curves`, keyed (suite, task, policy,
+    curves (:func:`mv_bench.report.model.ood_curves`, keyed (suite, task, policy,
     train_view, demos)): a part per task and view-set policy, at the largest demo count
     where both it and π_m have a curve; [] when the curves hold no view-set policy."""
     sets = sorted({(task, policy) for (_, task, policy, _, _), c in curves.items() if c.get("train_yaws")})
