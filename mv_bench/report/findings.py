@@ -23,6 +23,8 @@ import math
 
 import numpy as np
 
+from mv_bench.report.vocabulary import PI_F, PI_M, POLICY_NAMES, task_name, view_name
+
 #: the smallest difference in success rate worth reporting
 DELTA = 0.10
 #: the interval is mean ± Z standard errors (the paper's two-sigma convention)
@@ -40,9 +42,6 @@ VERDICTS = (REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE)
 PAPER, QUESTION = "Paper", "Question"
 #: how a question's verdicts read (a claim of ours is not "reproduced")
 QUESTION_WORDS = {REPRODUCED: "holds", NOT_REPRODUCED: "does not hold"}
-PI_M, PI_F = "bc_multiview", "bc_fixed"
-TASK_NAMES = {"door": "Door", "pick_and_insert": "PickAndInsert", "lift": "Lift", "stack": "Stack",
-              "drawer": "Drawer"}
 
 
 # --------------------------------------------------------------------------- statistics
@@ -262,8 +261,8 @@ def view_part(index: dict, task: str, eval_view: str, label: str, quantity: str,
                   key=lambda d: (d is None, d or 0))
     if not both:
         have = {p for (t, p, d, v, y) in index if (t, v, y) == (task, eval_view, None)}
-        missing = [n for p, n in ((PI_M, "π_m"), (PI_F, "π_f")) if p not in have]
-        where = f"on {TASK_NAMES.get(task, task)} in {_view(eval_view)}"
+        missing = [POLICY_NAMES[p] for p in (PI_M, PI_F) if p not in have]
+        where = f"on {task_name(task)} in {view_name(eval_view)}"
         part.notes.append(f"no records of {' and '.join(missing)} {where}" if missing else
                           f"no demo count with records of both π_m and π_f {where}")
         return part
@@ -290,10 +289,6 @@ def view_part(index: dict, task: str, eval_view: str, label: str, quantity: str,
     if not part.values:
         part.notes.append("no seed could be paired")
     return part.finish()
-
-
-def _view(view: str) -> str:
-    return {"multiview": "T_m", "fixed": "T_f"}.get(view, view)
 
 
 def _mid(yaw) -> float:
@@ -327,9 +322,9 @@ def ood_part(index: dict, task: str, policy: str, label: str, quantity: str, rul
     for (t, p, d, v, y), by_seed in index.items():
         if (t, p) == (task, policy) and y is not None:
             sweeps.setdefault(d, {})[y] = by_seed
-    name = "π_m" if policy == PI_M else "π_f"
+    name = POLICY_NAMES[policy]
     if not sweeps:
-        part.notes.append(f"no OOD (yaw-range) records of {name} on {TASK_NAMES.get(task, task)}")
+        part.notes.append(f"no OOD (yaw-range) records of {name} on {task_name(task)}")
         return part
     part.demos = sorted(sweeps, key=lambda d: (d is None, d or 0))[-1]
     sweep = sweeps[part.demos]
@@ -375,22 +370,19 @@ F4_TASKS = ("lift",)
 
 def suite_findings(index: dict) -> list:
     """F1-F4 (:class:`Finding`, finished) from one suite's :func:`_index`."""
-    def name(task):
-        return TASK_NAMES.get(task, task)
-
     f1 = Finding("F1", "π_m > π_f in T_m (Door, PickAndInsert)",
                  "the benefits of a multiview policy are much clearer in PickAndInsert and Door, where the fixed-base "
                  "policy fails often in the multiview case (Sec. V-A, Fig. 6)",
-                 [view_part(index, t, "multiview", name(t), "π_m − π_f in T_m", SUPERIORITY) for t in F1_TASKS])
+                 [view_part(index, t, "multiview", task_name(t), "π_m − π_f in T_m", SUPERIORITY) for t in F1_TASKS])
     f2 = Finding("F2", "in T_f, π_m loses at most a little to π_f",
                  "multiview policies outperform fixed-base ones in multiview settings with either no or only minor "
                  "detriment in a fixed-base environment (Fig. 6); π_m loses a small amount in T_f on Door (Sec. V-A)",
-                 [view_part(index, t, "fixed", name(t), "π_m − π_f in T_f", BOUNDED_LOSS) for t in F2_TASKS])
+                 [view_part(index, t, "fixed", task_name(t), "π_m − π_f in T_f", BOUNDED_LOSS) for t in F2_TASKS])
     parts = []
     for t in F3_TASKS:
-        parts.append(ood_part(index, t, PI_F, f"{name(t)}: π_f falls off", "π_f: near − far (|b_φ| ≥ 0.5)",
+        parts.append(ood_part(index, t, PI_F, f"{task_name(t)}: π_f falls off", "π_f: near − far (|b_φ| ≥ 0.5)",
                               SUPERIORITY, "near", "far"))
-        parts.append(ood_part(index, t, PI_M, f"{name(t)}: π_m holds", "π_m: in training range − near",
+        parts.append(ood_part(index, t, PI_M, f"{task_name(t)}: π_m holds", "π_m: in training range − near",
                               BOUNDED_LOSS, "in_training", "near"))
     f3 = Finding("F3", "π_f falls off as |b_φ| grows, π_m holds across its training range",
                  "the performance of π_f continues to deteriorate as |b_φ| increases, while the multiview policies do "
@@ -398,7 +390,7 @@ def suite_findings(index: dict) -> list:
     f4 = Finding("F4", "Lift: little difference in T_m",
                  "in the Lift environment the multiview policy only provides a marginal benefit over a fixed-base "
                  "policy in a multiview environment (Sec. V-A)",
-                 [view_part(index, t, "multiview", name(t), "π_m − π_f in T_m", EQUIVALENCE) for t in F4_TASKS])
+                 [view_part(index, t, "multiview", task_name(t), "π_m − π_f in T_m", EQUIVALENCE) for t in F4_TASKS])
     return [f.finish() for f in (f1, f2, f3, f4)]
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from mv_bench.report import findings as FD
 from mv_bench.report.markup import escape, html_table, md_cell, md_table
+from mv_bench.report.vocabulary import SYMBOLS_HTML
 
 TITLE = "Findings: does the paper's finding reproduce?"
 PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per seed", "Mean", "2 SE", "Mean ± 2 SE",
@@ -135,14 +136,10 @@ def markdown(model: list) -> str:
 
 # --------------------------------------------------------------------------- HTML
 
-_SYMBOLS = (("π_m", "π<sub>m</sub>"), ("π_f", "π<sub>f</sub>"), ("T_m", "T<sub>m</sub>"), ("T_f", "T<sub>f</sub>"),
-            ("b_φ", "b<sub>φ</sub>"))
-
-
 def _h(text) -> str:
     """Escaped text with the paper's symbols subscripted."""
     out = escape(text)
-    for plain, marked in _SYMBOLS:
+    for plain, marked in SYMBOLS_HTML:
         out = out.replace(plain, marked)
     return out
 

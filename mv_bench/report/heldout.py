@@ -33,7 +33,8 @@ This module is statistics only; the report's tables, plots and findings use it.
 """
 from __future__ import annotations
 
-from mv_bench.report.findings import BOUNDED_LOSS, PI_M, QUESTION, TASK_NAMES, Z, Finding, Part, mean_se
+from mv_bench.report.findings import BOUNDED_LOSS, QUESTION, Z, Finding, Part, mean_se
+from mv_bench.report.vocabulary import PI_M, task_name
 
 #: tolerance for comparing a range's midpoint with the hull (radians)
 YAW_TOL = 1e-6
@@ -182,7 +183,7 @@ def questions(curves: dict) -> list:
              "a policy trained at a few base yaws does beyond them about as well as π_m")):
         parts = []
         for task, policy in sets:
-            label = f"{TASK_NAMES.get(task, task)}: {policy.removeprefix('bc_')}"
+            label = f"{task_name(task)}: {policy.removeprefix('bc_')}"
             both = sorted({d for (t, p, d) in by_key if (t, p) == (task, policy)}
                           & {d for (t, p, d) in by_key if (t, p) == (task, PI_M)}, key=lambda d: (d is None, d or 0))
             if not both:

@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from mv_bench.report import heldout
+from mv_bench.report.vocabulary import PI_M, POLICY_NAMES, REFERENCE_COLOUR
 
 
 def plot_heldout(path: str, title: str, entries: list) -> None:
     """Write the plot to ``path``. ``entries``: (policy, label, colour, curve) per policy,
-    in panel order, with ``curve`` from ``report_model.ood_curves``.
+    in panel order, with ``curve`` from :func:`mv_bench.report.model.ood_curves`.
 
     Each panel: the policy's mean success over seeds per yaw range (a segment over the
     range, ±2σ whiskers, as in the OOD plot), π_m's curve in grey behind the others for
@@ -23,12 +24,12 @@ def plot_heldout(path: str, title: str, entries: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    reference = next((c for p, _, _, c in entries if p == "bc_multiview"), None)
+    reference = next((c for p, _, _, c in entries if p == PI_M), None)
     fig, axes = plt.subplots(len(entries), 1, figsize=(8.0, 1.9 * len(entries) + 0.9), sharex=True, sharey=True,
                              squeeze=False)
     for ax, (policy, text, colour, curve) in zip(axes[:, 0], entries):
         if reference is not None and curve is not reference:
-            _steps(ax, reference["points"], "0.6", whiskers=False, linewidth=1.5)
+            _steps(ax, reference["points"], REFERENCE_COLOUR, whiskers=False, linewidth=1.5)
         _steps(ax, curve["points"], colour, whiskers=True, linewidth=2.5)
         train = heldout.training_yaws(curve)
         if train is not None:
@@ -50,7 +51,7 @@ def plot_heldout(path: str, title: str, entries: list) -> None:
         ax.grid(alpha=0.3)
         ax.set_ylabel("success")
     axes[-1, 0].set_xlabel(r"base yaw $b_\phi$ (rad); dashed/▼: training yaws, shaded: between them"
-                           + ("; grey: π_m" if reference is not None else ""))
+                           + (f"; grey: {POLICY_NAMES[PI_M]}" if reference is not None else ""))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mv_bench.report import heldout as _heldout
 from mv_bench.harness.records import RecordError
 from mv_bench.harness.suite import policy_name
-
-#: the paper's names for the suite's BC policies
-POLICY_NAMES = {"bc_multiview": "π_m", "bc_fixed": "π_f"}
+from mv_bench.report import heldout as _heldout
+from mv_bench.report.vocabulary import FIXED, MULTIVIEW, PI_F, PI_M, POLICY_NAMES
 #: the rows' fields, which are also the columns of leaderboard.csv, robustness.csv, training.csv
 LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_view", "demos", "success_mean",
                       "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes",
@@ -72,11 +70,11 @@ def _band(rates: list) -> float | None:
 def policy_order(policy: str) -> tuple:
     """Sort key: π_m, π_f, then the other policies by name (so too :func:`view_order`
     for T_m, T_f and the other views, and :func:`demos_order`: by count, None last)."""
-    return (0, "") if policy == "bc_multiview" else (1, "") if policy == "bc_fixed" else (2, policy)
+    return (0, "") if policy == PI_M else (1, "") if policy == PI_F else (2, policy)
 
 
 def view_order(view: str) -> tuple:
-    return (0, "") if view == "multiview" else (1, "") if view == "fixed" else (2, view)
+    return (0, "") if view == MULTIVIEW else (1, "") if view == FIXED else (2, view)
 
 
 def demos_order(demos) -> tuple:
@@ -205,6 +203,6 @@ def provenance(records: list) -> dict:
             "versions": distinct(r.get("versions") for r in records if r.get("versions"))}
 
 
-__all__ = ["POLICY_NAMES", "LEADERBOARD_FIELDS", "ROBUSTNESS_FIELDS", "TRAINING_FIELDS", "check", "wilson_interval",
+__all__ = ["LEADERBOARD_FIELDS", "ROBUSTNESS_FIELDS", "TRAINING_FIELDS", "check", "wilson_interval",
            "policy_order", "view_order", "demos_order", "label", "leaderboard", "ood_curves", "robustness", "training",
            "provenance"]

@@ -14,12 +14,10 @@ from mv_bench.report.markup import escape as _e
 from mv_bench.report.markup import href as _href
 from mv_bench.report.markup import html_table as _html_table
 from mv_bench.report.model import demos_order, policy_order, view_order
-from mv_bench.report.text import (DASH, HELDOUT_NOTE, LEADERBOARD_HEADER, LEADERBOARD_NOTE,
-                                            ROBUSTNESS_HEADER, ROBUSTNESS_NOTE, code_text, commit_text, hardware_text,
-                                            leaderboard_cells, robustness_cells)
-
-_POLICY_HTML = {"bc_multiview": "π<sub>m</sub>", "bc_fixed": "π<sub>f</sub>"}
-_VIEW_HTML = {"multiview": "T<sub>m</sub>", "fixed": "T<sub>f</sub>"}
+from mv_bench.report.text import (DASH, HELDOUT_NOTE, LEADERBOARD_HEADER, LEADERBOARD_NOTE, ROBUSTNESS_HEADER,
+                                  ROBUSTNESS_NOTE, code_text, commit_text, hardware_text, leaderboard_cells,
+                                  robustness_cells)
+from mv_bench.report.vocabulary import POLICY_HTML, VIEW_HTML
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:2rem auto;max-width:1200px;
@@ -38,11 +36,11 @@ _CSS += _findings_render.CSS
 
 
 def _policy_html(policy: str) -> str:
-    return _POLICY_HTML.get(policy, _e(policy))
+    return POLICY_HTML.get(policy, _e(policy))
 
 
 def _view_html(view: str) -> str:
-    return _VIEW_HTML.get(view, _e(view))
+    return VIEW_HTML.get(view, _e(view))
 
 
 def _video_cell(kind: str, group: list, out_dir: str) -> str:

@@ -12,11 +12,8 @@ import numpy as np
 
 from mv_bench.report.heldout_plot import plot_heldout
 from mv_bench.report.model import demos_order, label, policy_order, view_order
+from mv_bench.report.vocabulary import POLICY_COLOURS, POLICY_TEX, VIEW_TEX, other_colour
 
-_POLICY_TEX = {"bc_multiview": r"$\pi_m$", "bc_fixed": r"$\pi_f$"}
-_VIEW_TEX = {"multiview": r"$\mathcal{T}_m$", "fixed": r"$\mathcal{T}_f$"}
-_POLICY_COLOURS = {"bc_multiview": "tab:blue", "bc_fixed": "tab:orange"}
-_OUTSIDE_COLOURS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
 def _slug(text) -> str:
@@ -24,11 +21,7 @@ def _slug(text) -> str:
 
 
 def _tex_label(policy: str) -> str:
-    return _POLICY_TEX.get(policy, policy.replace("$", r"\$"))
-
-
-def _outside_colour(policy: str, names: list) -> str:
-    return _OUTSIDE_COLOURS[names.index(policy) % len(_OUTSIDE_COLOURS)]
+    return POLICY_TEX.get(policy, policy.replace("$", r"\$"))
 
 
 def _series(ax, x, mean, band, colour, style, text, nudge: float = 0.0) -> None:
@@ -58,7 +51,7 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
 
     views = sorted({w["eval_view"] for w in rows + outside}, key=view_order)
     # outside policies and BC policies other than π_m / π_f (view sets) share the other colours
-    names = sorted({w["policy"] for w in outside} | {w["policy"] for w in rows if w["policy"] not in _POLICY_COLOURS})
+    names = sorted({w["policy"] for w in outside} | {w["policy"] for w in rows if w["policy"] not in POLICY_COLOURS})
     fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views), 3.8), sharey=True, squeeze=False)
     demos = sorted({w["demos"] for w in rows})
     policies = sorted({w["policy"] for w in rows}, key=policy_order)
@@ -67,18 +60,18 @@ def plot_demos(path: str, suite: str, task: str, rows: list, outside: list) -> N
             sel = sorted((w for w in rows if w["policy"] == policy and w["eval_view"] == view),
                          key=lambda w: w["demos"])
             if sel:
-                colour = _POLICY_COLOURS.get(policy) or _outside_colour(policy, names)
+                colour = POLICY_COLOURS.get(policy) or other_colour(policy, names)
                 one_seed = " (1 seed)" if all(w["seeds"] == 1 for w in sel) else ""
                 _series(ax, [w["demos"] for w in sel], [w["success_mean"] for w in sel],
                         [w["success_2sigma"] for w in sel], colour, "-",
-                        f"{_tex_label(policy)} in {_VIEW_TEX.get(view, view)}{one_seed}",
+                        f"{_tex_label(policy)} in {VIEW_TEX.get(view, view)}{one_seed}",
                         nudge=0.04 * (i - (len(policies) - 1) / 2))
         for w in outside:
             if w["eval_view"] == view:
                 where = "" if w["suite"] == suite else f" [{w['suite']}]"
-                ax.axhline(w["success_mean"], color=_outside_colour(w["policy"], names), linestyle=":",
+                ax.axhline(w["success_mean"], color=other_colour(w["policy"], names), linestyle=":",
                            label=f"{_tex_label(w['policy'])}{where}")
-        ax.set_title(f"{task}: evaluated in {_VIEW_TEX.get(view, view)}")
+        ax.set_title(f"{task}: evaluated in {VIEW_TEX.get(view, view)}")
         ax.set_xlabel("training demos")
         ax.set_xticks(demos)
         if len(demos) == 1:
@@ -105,9 +98,9 @@ def plot_ood(path: str, title: str, curves: list) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9.0, 4.0))
-    outside = sorted({policy for _, policy, _ in curves if policy not in _POLICY_COLOURS})
+    outside = sorted({policy for _, policy, _ in curves if policy not in POLICY_COLOURS})
     for i, (suite, policy, curve) in enumerate(curves):
-        colour = _POLICY_COLOURS.get(policy) or _outside_colour(policy, outside)
+        colour = POLICY_COLOURS.get(policy) or other_colour(policy, outside)
         pts = curve["points"]
         centres = np.array([(p["lo"] + p["hi"]) / 2 for p in pts])
         means = np.array([p["mean"] for p in pts])
@@ -186,9 +179,9 @@ def make_plots(plot_dir: str, rows: list, curves: dict) -> list:
         bc_series = [(p, c) for s, p, c in series if s == suite and demos is not None]
         if any(c.get("train_yaws") for _, c in bc_series):
             path = os.path.join(plot_dir, f"{_slug(suite)}-{_slug(task)}-heldout-{tail}.png")
-            others = sorted({q for _, q, _ in series if q not in _POLICY_COLOURS})  # plot_ood's colours
+            others = sorted({q for _, q, _ in series if q not in POLICY_COLOURS})  # plot_ood's colours
             plot_heldout(path, f"{suite} · {task}: held-out views ({what}), success vs base yaw, mean over seeds ±2σ",
-                         [(p, label(p), _POLICY_COLOURS.get(p) or _outside_colour(p, others), c) for p, c in bc_series])
+                         [(p, label(p), POLICY_COLOURS.get(p) or other_colour(p, others), c) for p, c in bc_series])
             out.append((path, f"{suite} · {task}: held-out views: success vs base yaw, each policy's training yaws "
                               f"marked ({what})"))
     return out

@@ -7,13 +7,12 @@ from __future__ import annotations
 
 import csv
 
+from mv_bench.provenance import commit_text
 from mv_bench.report import heldout as _heldout
 from mv_bench.report.markup import md_table
 from mv_bench.report.model import label
-from mv_bench.provenance import commit_text
+from mv_bench.report.vocabulary import view_name
 
-#: the paper's names for the evaluation views
-VIEW_NAMES = {"multiview": "T_m", "fixed": "T_f"}
 #: an empty cell (no demo count, no value)
 DASH = "—"
 #: the tables' columns (after a leading "Suite" when the report spans several suites)
@@ -77,7 +76,7 @@ def _plain(value):
     return value
 
 
-def leaderboard_cells(w, policy=label, view=lambda v: VIEW_NAMES.get(v, v), esc=_plain) -> list:
+def leaderboard_cells(w, policy=label, view=view_name, esc=_plain) -> list:
     """One leaderboard row's cells after :data:`LEADERBOARD_HEADER`; ``policy``, ``view``
     and ``esc`` format them for Markdown (default) or HTML."""
     privileged = esc(" (privileged)") if w.get("privileged") else ""  # given privileged observations
@@ -130,6 +129,6 @@ def write_csv(path: str, fields: tuple, rows: list) -> None:
             writer.writerow({k: "" if row[k] is None else row[k] for k in fields})
 
 
-__all__ = ["VIEW_NAMES", "DASH", "LEADERBOARD_HEADER", "ROBUSTNESS_HEADER", "LEADERBOARD_NOTE", "ROBUSTNESS_NOTE",
+__all__ = ["DASH", "LEADERBOARD_HEADER", "ROBUSTNESS_HEADER", "LEADERBOARD_NOTE", "ROBUSTNESS_NOTE",
            "HELDOUT_NOTE", "hardware_text", "commit_text", "code_text", "fmt", "provenance_line", "leaderboard_cells",
            "robustness_cells", "markdown", "write_csv"]

@@ -61,16 +61,16 @@ import os
 import sys
 
 from mv_bench.report import findings as _findings
+from mv_bench.harness.records import RecordError, load_records
+from mv_bench.provenance import code_identity, commit_text
 from mv_bench.report import findings_render as _findings_render
 from mv_bench.report import heldout as _heldout
-from mv_bench.harness.records import RecordError, load_records
-from mv_bench.report.model import (LEADERBOARD_FIELDS, POLICY_NAMES, ROBUSTNESS_FIELDS, TRAINING_FIELDS,
-                                             check, label, leaderboard, ood_curves, provenance, robustness, training,
-                                             wilson_interval)
+from mv_bench.report.model import (LEADERBOARD_FIELDS, ROBUSTNESS_FIELDS, TRAINING_FIELDS, check, label, leaderboard,
+                                   ood_curves, provenance, robustness, training, wilson_interval)
 from mv_bench.report.page import page
 from mv_bench.report.plots import make_plots
-from mv_bench.report.text import VIEW_NAMES, markdown, write_csv
-from mv_bench.provenance import code_identity, commit_text
+from mv_bench.report.text import markdown, write_csv
+from mv_bench.report.vocabulary import POLICY_NAMES, VIEW_NAMES
 
 PROG = "mv-bench report"
 
