@@ -49,8 +49,11 @@ def main():
     parser.add_argument("--episodes", type=int, default=16, help="episodes per evaluation (default 16)")
     parser.add_argument("--repeats", type=int, default=3, help="timed evaluations per worker count (default 3)")
     args = parser.parse_args()
+    from mv_bench import compat
     from mv_bench.harness.evaluate import evaluate
     from mv_bench.training.policy import CheckpointPolicy
+
+    compat.apply()  # robomimic's fixes and mv_bench's models, before training and loading
 
     rates = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:

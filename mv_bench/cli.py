@@ -25,6 +25,10 @@ import os
 import sys
 import time
 
+#: the commands that build robomimic policies: :func:`main` adapts robomimic
+#: (:func:`mv_bench.compat.apply`) before it runs them; the others stay light
+ROBOMIMIC_COMMANDS = ("train", "eval", "verify", "analyze-features")
+
 #: yaw offsets (radians) of the three views that render-views shows: both ends and the
 #: middle of the multiview range (-3pi/16, pi/16)
 DEFAULT_YAWS = (-0.59, -0.2, 0.196)
@@ -270,11 +274,13 @@ def main(argv=None) -> int:
     from mv_bench.experts import NoExpertError
     from mv_bench.tasks import UnknownTaskError
 
-    # the commands that build robomimic policies (train, eval, analyze-features) make the
-    # robomimic adaptations themselves (mv_bench.compat.apply): the others stay light
     from mv_bench.training.policy import CheckpointError
 
     try:
+        if args.command in ROBOMIMIC_COMMANDS:
+            from mv_bench import compat
+
+            compat.apply()
         return args.handler(args)
     except (UnknownTaskError, NoExpertError, BadArgument, DatasetError, CheckpointError) as err:
         print(f"mv-bench: error: {err}", file=sys.stderr)

@@ -18,6 +18,8 @@ import torch
 
 from mv_bench import compat as mv_compat
 from mv_bench.compat import robomimic as compat
+from mv_bench.data.replay import resync_controllers
+from mv_bench.training.checkpoint import load_checkpoint
 
 mv_compat.apply()
 
@@ -239,7 +241,7 @@ def test_resync_controllers_rebuilds_controller_state_from_sim(lowdim_env, episo
     assert not np.allclose(arm.initial_joint, joints)
     assert np.any(robot.gripper["right"].current_action != 0)
 
-    compat.resync_controllers(env.env)
+    resync_controllers(env.env)
     arm = robot.part_controllers["right"]
     np.testing.assert_array_equal(arm.initial_joint, joints)
     np.testing.assert_array_equal(arm.goal_pos, arm.ref_pos)
@@ -254,12 +256,12 @@ def test_checkpoint_with_numpy_stats_loads(tmp_path):
     with pytest.raises(pickle.UnpicklingError):
         torch.load(path)  # torch's default (weights_only=True) refuses it
     loaded = [FileUtils.load_dict_from_checkpoint(str(path)), FileUtils.maybe_dict_from_checkpoint(ckpt_path=str(path)),
-              mv_compat.load_checkpoint(str(path))]
+              load_checkpoint(str(path))]
     for ckpt in loaded:
         np.testing.assert_array_equal(ckpt["obs_normalization_stats"]["robot0_eef_pos"]["mean"], np.arange(3.0))
         assert torch.equal(ckpt["model"]["w"], torch.ones(2))
     with pytest.raises(pickle.UnpicklingError):
-        torch.load(path)  # loading through compat left torch's default as it was
+        torch.load(path)  # loading through load_checkpoint left torch's default as it was
 
 
 class Payload:
@@ -272,7 +274,7 @@ class Payload:
 def test_checkpoint_loading_refuses_arbitrary_objects(tmp_path):
     path = tmp_path / "evil.pth"
     torch.save({"model": {}, "payload": Payload()}, path)
-    for load in (FileUtils.load_dict_from_checkpoint, mv_compat.load_checkpoint):
+    for load in (FileUtils.load_dict_from_checkpoint, load_checkpoint):
         with pytest.raises(pickle.UnpicklingError):
             load(str(path))
 

@@ -14,15 +14,11 @@ import numpy as np
 import pytest
 
 from demo_helpers import write_reach_dataset
-from mv_bench import compat
-
-compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
-
-from mv_bench.harness.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate  # noqa: E402
-from mv_bench.data.collect import attempt_seeds  # noqa: E402
-from mv_bench.tasks import make_env  # noqa: E402
-from mv_bench.training import train as T  # noqa: E402
-from mv_bench.training.policy import CallablePolicy, CheckpointPolicy, act_batch  # noqa: E402
+from mv_bench.harness.evaluate import CONSTRUCTION_SEED, episode_seeds, evaluate
+from mv_bench.data.collect import attempt_seeds
+from mv_bench.tasks import make_env
+from mv_bench.training import train as T
+from mv_bench.training.policy import CallablePolicy, CheckpointPolicy, act_batch
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(REPO_ROOT, "configs", "bc_quick.json")

@@ -17,18 +17,14 @@ import pytest
 import torch
 
 from demo_helpers import write_reach_dataset
-from mv_bench import compat
-
-compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
-
-from mv_bench.analysis import feature_recording as FR  # noqa: E402
-from mv_bench.analysis import features as FT  # noqa: E402
-from mv_bench.analysis import geometry as geo  # noqa: E402
-from mv_bench.robots import camera as cam  # noqa: E402
-from mv_bench.robots import mv_panda  # noqa: E402
-from mv_bench.tasks import make_env  # noqa: E402
-from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT  # noqa: E402
-from mv_bench.training import encoder as E  # noqa: E402
+from mv_bench.analysis import feature_recording as FR
+from mv_bench.analysis import features as FT
+from mv_bench.analysis import geometry as geo
+from mv_bench.robots import camera as cam
+from mv_bench.robots import mv_panda
+from mv_bench.tasks import make_env
+from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT
+from mv_bench.training import encoder as E
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(REPO_ROOT, "configs", "bc_quick.json")

@@ -16,25 +16,21 @@ from collections import OrderedDict
 import h5py
 import numpy as np
 import pytest
+import robomimic.utils.obs_utils as ObsUtils
 import torch
+from robomimic.models.obs_nets import obs_encoder_factory  # conftest adapted robomimic: the wrapped one
+from torch.func import vmap
 
 from demo_helpers import write_reach_dataset
-from mv_bench import compat
-
-compat.apply()  # robomimic's fixes and mv_bench's models, before robomimic is used
-
-import robomimic.utils.obs_utils as ObsUtils  # noqa: E402
-from robomimic.models.obs_nets import obs_encoder_factory  # noqa: E402  (after apply: the wrapped one)
-from torch.func import vmap  # noqa: E402
-
-from mv_bench.training import encoder as E  # noqa: E402
-from mv_bench.training import ensemble as ENS  # noqa: E402
-from mv_bench.training import first_layer as FL  # noqa: E402
-from mv_bench.training import config as C  # noqa: E402
-from mv_bench.training import data as D  # noqa: E402
-from mv_bench.training import loop as L  # noqa: E402
-from mv_bench.training import train as T  # noqa: E402
-from mv_bench.training.policy import (  # noqa: E402
+from mv_bench.training import encoder as E
+from mv_bench.training.checkpoint import load_checkpoint
+from mv_bench.training import ensemble as ENS
+from mv_bench.training import first_layer as FL
+from mv_bench.training import config as C
+from mv_bench.training import data as D
+from mv_bench.training import loop as L
+from mv_bench.training import train as T
+from mv_bench.training.policy import (
     CallablePolicy, CheckpointPolicy, as_policy, env_from_checkpoint, rollout)
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -446,7 +442,7 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_
     assert resumed["resumed_after_epoch"] == 2 and not (cut / "resume.pth").exists()
     for key in ("epochs", "best_epochs", "best_valid_losses", "valid_loss", "last_train_loss"):
         assert resumed[key] == full[key], key
-    a, b = (flat_tensors(compat.load_checkpoint(str(d / "model_best.pth"))["model"]) for d in (cut, tmp_path / "full"))
+    a, b = (flat_tensors(load_checkpoint(str(d / "model_best.pth"))["model"]) for d in (cut, tmp_path / "full"))
     assert a and a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # bit for bit
     logs = [[json.loads(line) for line in open(d / "log.jsonl")] for d in (cut, tmp_path / "full")]
     assert [r["epoch"] for r in logs[0]] == [1, 2, 3, 4]
@@ -476,9 +472,9 @@ def test_snapshots_every_n_epochs_hold_that_epochs_weights_and_leave_training_un
         runs[every] = out
     assert sorted(p.name for p in runs[2].glob("model_epoch_*.pth")) == ["model_epoch_2.pth"]
     assert not list(runs[None].glob("model_epoch_*.pth"))
-    final = [flat_tensors(compat.load_checkpoint(str(runs[e] / "model_best.pth"))["model"]) for e in (None, 2)]
+    final = [flat_tensors(load_checkpoint(str(runs[e] / "model_best.pth"))["model"]) for e in (None, 2)]
     assert final[0].keys() == final[1].keys() and all(torch.equal(final[0][k], final[1][k]) for k in final[0])
-    snap = compat.load_checkpoint(str(runs[2] / "model_epoch_2.pth"))
+    snap = load_checkpoint(str(runs[2] / "model_epoch_2.pth"))
     assert snap["algo_name"] == "bc" and snap["mv_bench"]["snapshot_epoch"] == 2
     weights = flat_tensors(snap["model"])
     assert weights.keys() == final[1].keys() and any(not torch.equal(weights[k], final[1][k]) for k in weights)
@@ -498,7 +494,7 @@ def test_quick_training_lowers_the_loss_and_records_the_run(trained):
         config = json.load(f)
     assert config["algo_name"] == "bc_ensemble" and config["algo"]["ensemble"] == {"n": 2, "batching": "auto"}
     assert config["observation"]["encoder"]["rgb"]["core_kwargs"]["backbone_kwargs"]["init"] == "orthogonal"
-    ckpt = compat.load_checkpoint(summary["checkpoint"], map_location="cpu")
+    ckpt = load_checkpoint(summary["checkpoint"], map_location="cpu")
     assert ckpt["algo_name"] == "bc_ensemble" and ckpt["env_metadata"]["env_name"] == "MVDoor"
     assert ckpt["mv_bench"]["best_epochs"] == summary["best_epochs"]
 

@@ -1,8 +1,13 @@
 """The one boundary between mv_bench and robomimic 0.3.0: every adaptation lives here.
 
-:func:`apply` makes all of them, once per process; mv_bench's entry points (the CLI, the
-``python -m mv_bench.robomimic_scripts`` launcher, training, checkpoint loading) call it before
-robomimic builds an env or a policy.
+:func:`apply` makes all of them, once per process. Only mv_bench's entry points call it:
+the command line (:mod:`mv_bench.cli`, for the commands that build robomimic policies),
+the ``python -m mv_bench.robomimic_scripts`` launcher and the harness's job processes
+(:func:`mv_bench.harness.jobs.prepare_process`). Code that calls training or evaluation
+functions directly (a test, a benchmark script) calls it first. Nothing in
+:mod:`mv_bench.training` or :mod:`mv_bench.data` imports this package; it imports them
+(the models it makes known to robomimic are training's, the controller resync after
+``reset_to`` is data's, the checkpoint loader is training's).
 
 * :mod:`mv_bench.compat.robomimic`: fixes for robosuite 1.5 / mujoco 3 / torch >= 2.6
   (env wrapper, checkpoint loading, prompts), and running robomimic's ``train`` script
@@ -27,12 +32,4 @@ def apply() -> None:
     _applied = True
 
 
-def load_checkpoint(path: str, map_location=None) -> dict:
-    """A checkpoint written by mv_bench or robomimic (see
-    :func:`mv_bench.compat.robomimic.load_checkpoint`)."""
-    from mv_bench.compat import robomimic
-
-    return robomimic.load_checkpoint(path, map_location=map_location)
-
-
-__all__ = ["apply", "load_checkpoint"]
+__all__ = ["apply"]

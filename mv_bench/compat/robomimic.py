@@ -10,7 +10,6 @@ import ast
 import contextlib
 import functools
 import importlib.util
-import os
 import sys
 import types
 from unittest import mock
@@ -148,41 +147,11 @@ def camera_obs_for_depth_policies():
     FileUtils.get_shape_metadata_from_dataset = get_shape_metadata_from_dataset
 
 
-def resync_controllers(env):
-    """Put every robot's controllers of robosuite env ``env`` in their just-reset state.
-
-    Call after the sim state was overwritten (``sim.set_state_from_flattened`` +
-    ``sim.forward()``). Controllers keep state that is not part of the MuJoCo state:
-    the OSC nullspace target ``initial_joint`` and ``initial_ref_pos/ori``, the goal pose
-    (``goal_pos``/``goal_ori``), the base frame ``origin_pos/ori``, interpolators, and each
-    gripper's accumulated ``current_action``. ``Robot.reset`` builds them from the sim
-    state of the episode start; after ``EnvRobosuite.reset_to`` they still describe
-    whatever pose the env was last reset to (the noise-free ``init_qpos`` after a model
-    reload), so replayed actions diverge at once. This redoes the controller part of
-    ``Robot.reset`` from the restored state: rebuild the controllers
-    (``_load_controller``, which snapshots the current joints as ``initial_joint``),
-    update their origin, reset their goals, and zero the gripper actions.
-
-    For a state recorded right after ``env.reset()`` (what ``playback_dataset
-    --use-actions`` restores) this reproduces the controllers exactly; for a mid-episode
-    state the recorded nullspace target and gripper action are not in the sim state, so
-    the controllers restart from that state instead.
-    """
-    for robot in env.robots:
-        robot._load_controller()
-        robot.composite_controller.update_state()
-        robot.composite_controller.reset()
-        for arm in robot.arms:
-            if robot.has_gripper[arm]:
-                robot.gripper[arm].current_action = np.zeros(robot.gripper[arm].dof)
-    # env-side episode state that is not in the sim state either (mv_bench tasks: the
-    # gripper history and the success streak)
-    if hasattr(env, "on_state_restored"):
-        env.on_state_restored()
-
-
 def resync_controllers_on_reset_to(EnvRobosuite):
-    """Make ``EnvRobosuite.reset_to`` call :func:`resync_controllers` after loading states."""
+    """Make ``EnvRobosuite.reset_to`` call :func:`mv_bench.data.replay.resync_controllers`
+    after loading states."""
+    from mv_bench.data.replay import resync_controllers
+
     original_reset_to = EnvRobosuite.reset_to
 
     @functools.wraps(original_reset_to)
@@ -206,35 +175,14 @@ def python_bool_success(EnvRobosuite):
     EnvRobosuite.is_success = is_success
 
 
-def checkpoint_globals() -> list:
-    """What a checkpoint may hold beyond what torch's restricted unpickler allows: numpy
-    arrays and scalars (observation normalisation stats, numpy's random state in a
-    ``resume.pth``)."""
-    from numpy.core import multiarray
-
-    dtypes = [getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")]
-    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes]
-
-
-def load_checkpoint(path: str, map_location=None) -> dict:
-    """``torch.load`` of a checkpoint written by mv_bench or robomimic.
-
-    torch >= 2.6 defaults to ``weights_only=True``, which refuses numpy arrays. Rather than
-    unpickling anything (a checkpoint can then run code), this keeps torch's restricted
-    unpickler and allows numpy's array and scalar types for this one load only
-    (``torch.serialization.safe_globals``): torch's default stays as it is for every other
-    ``torch.load`` in the process."""
-    import torch
-
-    with torch.serialization.safe_globals(checkpoint_globals()):
-        return torch.load(os.path.expanduser(path), map_location=map_location, weights_only=True)
-
-
 def load_checkpoints_with_numpy():
-    """Load robomimic checkpoints with :func:`load_checkpoint`, mapped to the CPU when CUDA
-    is unavailable (``maybe_dict_from_checkpoint`` goes through this too)."""
+    """Load robomimic checkpoints with :func:`mv_bench.training.checkpoint.load_checkpoint`
+    (numpy arrays allowed, nothing else beyond torch's restricted unpickler), mapped to the
+    CPU when CUDA is unavailable (``maybe_dict_from_checkpoint`` goes through this too)."""
     import robomimic.utils.file_utils as FileUtils
     import torch
+
+    from mv_bench.training.checkpoint import load_checkpoint
 
     def load_dict_from_checkpoint(ckpt_path):
         """Checkpoint dict at ``ckpt_path``, mapped to CPU when CUDA is unavailable."""

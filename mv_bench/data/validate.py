@@ -183,7 +183,7 @@ def _check_filter_keys(f, demos, report) -> None:
 
 def _replay(env, group) -> float:
     """Max state drift replaying a demo's executed actions from its first state."""
-    from mv_bench.compat.robomimic import resync_controllers
+    from mv_bench.data.replay import resync_controllers
 
     states = np.asarray(group["states"])
     actions = np.asarray(group["executed_actions"] if "executed_actions" in group else group["actions"])

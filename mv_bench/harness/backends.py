@@ -19,7 +19,7 @@ import sys
 import threading
 
 from mv_bench.harness import records
-from mv_bench.harness.jobs import Paths, execute
+from mv_bench.harness.jobs import Paths, execute, prepare_process
 from mv_bench.harness.suite import Job
 
 
@@ -92,8 +92,7 @@ def _ray_job(job_dict: dict, paths_dict: dict, resume: bool) -> dict:
     log = paths.log(job)
     os.makedirs(os.path.dirname(log), exist_ok=True)
     with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-        import mv_bench  # noqa: F401  (registers the tasks in this worker)
-
+        prepare_process(job)
         return execute(job, paths, resume=resume, progress=True)
 
 

@@ -26,8 +26,8 @@ import shutil
 import time
 
 from mv_bench.harness import records
-from mv_bench.io import atomic_path, file_sha256
 from mv_bench.harness.suite import Job
+from mv_bench.io import atomic_path, file_sha256
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,6 +221,24 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
                                      p["yaw_range"], p["episodes"], p["env_seed"], p["workers"], p["lanes"],
                                      paths.results, paths.suite, job.id, p["videos"], progress))
     return fields
+
+
+#: the job kinds that build robomimic policies (a collect job needs no robomimic)
+ROBOMIMIC_KINDS = ("train", "eval")
+
+
+def prepare_process(job: Job) -> None:
+    """Make this process ready to run ``job``: register mv_bench's robot and tasks with
+    robosuite (importing :mod:`mv_bench`) and, for a train or eval job, adapt robomimic
+    (:func:`mv_bench.compat.apply`, idempotent). The job processes call it before
+    :func:`execute`: the local backend's (``python -m mv_bench.harness.runner``) and the
+    Ray backend's workers."""
+    import mv_bench  # noqa: F401  (registers the robot and tasks)
+
+    if job.kind in ROBOMIMIC_KINDS:
+        from mv_bench import compat
+
+        compat.apply()
 
 
 def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True) -> dict:

@@ -59,7 +59,7 @@ import time
 from mv_bench import provenance
 from mv_bench.harness import lock, records
 from mv_bench.harness.backends import LocalBackend, RayBackend, RunError
-from mv_bench.harness.jobs import Paths, execute, train_progress
+from mv_bench.harness.jobs import Paths, execute, prepare_process, train_progress
 from mv_bench.harness.records import KINDS
 from mv_bench.harness.suite import Job, SuiteError, count_jobs, expand, load_suite
 
@@ -459,9 +459,8 @@ def _job_main(argv=None) -> int:
     parser.add_argument("--paths", required=True)
     parser.add_argument("--resume-job", action="store_true")
     args = parser.parse_args(argv)
-    import mv_bench  # noqa: F401
-
     job, paths = Job.from_dict(json.loads(args.job)), Paths(**json.loads(args.paths))
+    prepare_process(job)
     record = execute(job, paths, resume=args.resume_job, progress=True)
     records.write_record(paths.record(job), record)
     print(f"{job.id}: record {paths.record(job)}")

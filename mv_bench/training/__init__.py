@@ -12,5 +12,8 @@
 * :mod:`mv_bench.training.policy`: the evaluation policy interface.
 
 Importing this package imports neither torch nor robomimic. robomimic learns mv_bench's
-models through :func:`mv_bench.compat.apply`.
+models through :func:`mv_bench.compat.apply`, which imports this package (never the other
+way round): training and building policies from checkpoints need robomimic adapted, and
+the entry points that call into this package (the command line, the harness's job
+processes) adapt it first.
 """

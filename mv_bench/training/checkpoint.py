@@ -1,6 +1,7 @@
 """``mv-bench train``'s files on disk: ``model_best.pth`` in robomimic's checkpoint layout
 (:func:`save_checkpoint`) and ``resume.pth``, the whole training state after an epoch
-(:class:`TrainState`), which only the run with the same fingerprint may continue.
+(:class:`TrainState`), which only the run with the same fingerprint may continue; and
+:func:`load_checkpoint`, which reads either (and robomimic's own checkpoints).
 """
 from __future__ import annotations
 
@@ -36,6 +37,30 @@ def save_checkpoint(path, algo, config, env_meta, shape_meta, extra: dict) -> No
     params = dict(model=model, config=config.dump(), algo_name=config.algo_name,
                   env_metadata=env_meta, shape_metadata=shape_meta, mv_bench=extra)
     torch_save(params, path)
+
+
+def checkpoint_globals() -> list:
+    """What a checkpoint may hold beyond what torch's restricted unpickler allows: numpy
+    arrays and scalars (observation normalisation stats, numpy's random state in a
+    ``resume.pth``)."""
+    from numpy.core import multiarray
+
+    dtypes = [getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")]
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes]
+
+
+def load_checkpoint(path: str, map_location=None) -> dict:
+    """``torch.load`` of a checkpoint written by mv_bench or robomimic.
+
+    torch >= 2.6 defaults to ``weights_only=True``, which refuses numpy arrays. Rather than
+    unpickling anything (a checkpoint can then run code), this keeps torch's restricted
+    unpickler and allows numpy's array and scalar types for this one load only
+    (``torch.serialization.safe_globals``): torch's default stays as it is for every other
+    ``torch.load`` in the process."""
+    import torch
+
+    with torch.serialization.safe_globals(checkpoint_globals()):
+        return torch.load(os.path.expanduser(path), map_location=map_location, weights_only=True)
 
 
 def run_fingerprint(config, train_demos, valid_demos, patience: int) -> str:
@@ -74,12 +99,10 @@ class TrainState:
         :func:`fit`'s ``start``), or None when there is no saved state."""
         import torch
 
-        from mv_bench import compat
-
         if not os.path.exists(self.path):
             return None
         try:
-            state = compat.load_checkpoint(self.path, map_location=self.trainer.device)
+            state = load_checkpoint(self.path, map_location=self.trainer.device)
         except Exception as err:  # noqa: BLE001  (a truncated or foreign file)
             raise TrainError(f"cannot read the saved training state {self.path} ({type(err).__name__}); "
                              "remove it to start over") from None

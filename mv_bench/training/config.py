@@ -73,9 +73,6 @@ def load_config(path: str, members: int, init: str | None = None, batching: str 
     ``members > 1``, else ``bc``."""
     from robomimic.config import config_factory
 
-    from mv_bench import compat
-
-    compat.apply()
     try:
         with open(path) as f:
             ext = json.load(f)

@@ -335,12 +335,11 @@ class MVRGBDCore(ObsCore.EncoderCore, BaseNets.ConvBase):
 
 
 def resolve_class(name):
-    """A backbone/pool class by name, looked up where robomimic's ``eval`` looks (after
-    ``mv_bench.compat.apply()`` put ours there)."""
-    from mv_bench import compat
-
-    compat.apply()
-    cls = vars(ObsCore).get(name)
+    """A backbone/pool class by name: ours (:class:`MVPaperConv`, :class:`MVSpatialSoftArgmax`,
+    which ``mv_bench.compat.apply()`` also puts where robomimic's ``eval`` looks), else
+    robomimic's own in ``robomimic.models.obs_core``."""
+    ours = {cls.__name__: cls for cls in (MVPaperConv, MVSpatialSoftArgmax)}
+    cls = ours.get(name) or vars(ObsCore).get(name)
     if not isinstance(cls, type):
         raise EncoderConfigError(f"unknown backbone/pool class {name!r}")
     return cls

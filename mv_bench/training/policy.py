@@ -71,19 +71,19 @@ class CheckpointPolicy:
 
     Args:
         path: the ``.pth`` checkpoint (loaded with full unpickling: only load checkpoints
-            you trust, see ``mv_bench.compat.robomimic.load_checkpoint``).
+            you trust, see ``mv_bench.training.checkpoint.load_checkpoint``).
         device: torch device (default: CPU unless the config asks for CUDA and it exists).
 
     Attributes: ``rollout_policy`` (robomimic's ``RolloutPolicy``), ``ckpt`` (the checkpoint
     dict), ``obs_modalities`` ({key: modality} the policy reads), ``is_ensemble``.
+
+    robomimic must have been adapted in this process (:func:`mv_bench.compat.apply`, which
+    the entry points call) for it to build mv_bench's encoders and ensembles.
     """
 
     def __init__(self, path: str, device=None):
         import robomimic.utils.file_utils as FileUtils
 
-        from mv_bench import compat
-
-        compat.apply()
         self.path = path
         try:
             self.rollout_policy, self.ckpt = FileUtils.policy_from_checkpoint(ckpt_path=path, device=device)

@@ -193,13 +193,13 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
 
     ``resume``: go on from ``output/resume.pth`` (:class:`TrainState`) where an earlier
     run of the same settings stopped, or return its summary if it finished; without it a
-    run starts from scratch. ``progress``: a tqdm bar over the epochs."""
+    run starts from scratch. ``progress``: a tqdm bar over the epochs.
+
+    robomimic must have been adapted in this process (:func:`mv_bench.compat.apply`, which
+    the entry points call)."""
     import robomimic.utils.file_utils as FileUtils
     import robomimic.utils.obs_utils as ObsUtils
 
-    from mv_bench import compat
-
-    compat.apply()
     check_dataset_file(dataset)
     with config.values_unlocked():
         config.train.seed = seed
