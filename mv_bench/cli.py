@@ -14,6 +14,12 @@
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 [--seed 0] [--output DIR]
     mv-bench teleop --task door --view multiview --out data/door_teleop.hdf5 [--device keyboard]
 
+This module is an entry point and only that: it parses the command line, adapts robomimic
+(:func:`mv_bench.compat.apply`) for the commands that build its policies, and hands each
+command to the layer that does it (:mod:`mv_bench.harness`, :mod:`mv_bench.report`,
+:mod:`mv_bench.data`, :mod:`mv_bench.training`, :mod:`mv_bench.analysis`,
+:mod:`mv_bench.export`).
+
 Bad input (an unknown task, a bad value, a damaged file, a full disk) gets a one-line
 error and exit code 2. An unexpected error (a bug) gets one line and exit code 1;
 ``mv-bench --debug COMMAND ...`` shows its traceback.
@@ -23,15 +29,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 #: the commands that build robomimic policies: :func:`main` adapts robomimic
 #: (:func:`mv_bench.compat.apply`) before it runs them; the others stay light
 ROBOMIMIC_COMMANDS = ("train", "eval", "verify", "analyze-features")
-
-#: yaw offsets (radians) of the three views that render-views shows: both ends and the
-#: middle of the multiview range (-3pi/16, pi/16)
-DEFAULT_YAWS = (-0.59, -0.2, 0.196)
 
 
 def _tasks(names):
@@ -41,86 +42,6 @@ def _tasks(names):
     for name in names:
         env_name(name)  # raises UnknownTaskError with the list of known tasks
     return names
-
-
-def render_views(tasks, yaws, out_dir, size=(256, 192)) -> list:
-    """Save basecam images of each task at each base yaw offset (noise off), at the
-    policy's 64x48 and larger for people, one montage per task (a row of yaws, each a
-    large view beside the policy's 64x48 image scaled up to the same size, pixel for
-    pixel) and one of all tasks (``montage.png``). Returns the paths."""
-    import imageio
-    import numpy as np
-
-    from mv_bench.tasks import make_env
-
-    os.makedirs(out_dir, exist_ok=True)
-    written, rows = [], []
-    for task in tasks:
-        row = []
-        for yaw in yaws:
-            env = make_env(task, view="fixed", base_yaw_range=(yaw, yaw), seed=0)
-            obs = env.reset()
-            big, _ = env.render_basecam(*size)
-            env.close()
-            stem = os.path.join(out_dir, f"{task}_yaw{yaw:+.2f}")
-            imageio.imwrite(stem + "_64x48.png", obs["basecam_image"])
-            imageio.imwrite(stem + ".png", big)
-            written += [stem + "_64x48.png", stem + ".png"]
-            scale = (size[1] // obs["basecam_image"].shape[0], size[0] // obs["basecam_image"].shape[1])
-            policy_view = np.repeat(np.repeat(obs["basecam_image"], scale[0], axis=0), scale[1], axis=1)
-            row.append(np.concatenate([big, policy_view], axis=1))
-        montage = os.path.join(out_dir, f"{task}_views.png")
-        imageio.imwrite(montage, np.concatenate(row, axis=1))
-        written.append(montage)
-        rows.append(np.concatenate(row, axis=1))
-    montage = os.path.join(out_dir, "montage.png")
-    imageio.imwrite(montage, np.concatenate(rows, axis=0))
-    written.append(montage)
-    return written
-
-
-def check(out_dir: str, steps: int = 30, demos: int = 4) -> None:
-    """A quick check of an install: build every task in both views and measure its step
-    rate, collect a small expert dataset of Door in multiview, validate it (replay
-    included), and save the views. Nothing printed here is a policy result."""
-    import shutil
-
-    import numpy as np
-
-    from mv_bench.data.collect import collect
-    from mv_bench.data.validate import validate
-    from mv_bench.tasks import TASKS, VIEWS, make_env
-
-    os.makedirs(out_dir, exist_ok=True)
-    print("mv-bench check 1/3: environments")
-    print(f"{'task':18s}{'view':11s}{'obs keys':>9s}{'act dim':>9s}{'steps/s':>10s}")
-    for task in sorted(TASKS):
-        for view in VIEWS:
-            env = make_env(task, view=view, seed=0)
-            obs = env.reset()
-            rng = np.random.default_rng(0)
-            low, high = env.action_spec
-            start = time.perf_counter()
-            for _ in range(steps):
-                _, _, done, _ = env.step(rng.uniform(low, high))
-                if done:
-                    env.reset()
-            rate = steps / (time.perf_counter() - start)
-            print(f"{task:18s}{view:11s}{len(obs):9d}{env.action_dim:9d}{rate:10.1f}")
-            env.close()
-    print(f"mv-bench check 2/3: {demos} expert demos of door/multiview")
-    dataset = os.path.join(out_dir, "door_multiview.hdf5")
-    for stale in (dataset, dataset + ".parts"):
-        if os.path.isdir(stale):
-            shutil.rmtree(stale)
-        elif os.path.exists(stale):
-            os.remove(stale)
-    report = collect("door", "multiview", demos, dataset, seed=0, workers=min(2, os.cpu_count() or 1), counts=())
-    print(f"{dataset}: {report.demos} demos, {report.failures} failed attempts, {report.steps_per_second:.0f} steps/s")
-    print(validate(dataset).text())
-    print("mv-bench check 3/3: views")
-    paths = render_views(sorted(TASKS), DEFAULT_YAWS, os.path.join(out_dir, "views"))
-    print(f"{len(paths)} images in {os.path.join(out_dir, 'views')}")
 
 
 def _collect(args) -> int:
@@ -168,6 +89,8 @@ class BadArgument(ValueError):
 
 
 def _check(args) -> int:
+    from mv_bench.harness.check import check
+
     check(args.out)
     return 0
 
@@ -181,6 +104,8 @@ def _list_tasks(args) -> int:
 
 
 def _render_views(args) -> int:
+    from mv_bench.harness.check import render_views
+
     for path in render_views(_tasks(args.tasks), args.yaws, args.out):
         print(path)
     return 0
@@ -233,20 +158,24 @@ def build_parser() -> argparse.ArgumentParser:
     from mv_bench import export
     from mv_bench.analysis import features
     from mv_bench.harness import runner, score, verify
+    from mv_bench.harness.check import DEFAULT_YAWS
     from mv_bench.report import write as report
     from mv_bench.training.train import add_arguments as add_train_arguments
 
     parser = argparse.ArgumentParser(prog="mv-bench", description="mv_bench: multiview manipulation benchmark")
     parser.add_argument("--debug", action="store_true", help="show the Python traceback of an unexpected error")
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, module, text in (("run", runner, "run a benchmark suite (collect, train, evaluate, report)"),
-                               ("report", report, "leaderboard, plots and results/index.html from the run records"),
-                               ("eval", score, "score a policy (module:function or checkpoint) into the leaderboard"),
-                               ("verify", verify, "re-make a results folder's records here and compare them"),
-                               ("analyze-features", features, "where two policies' spatial-softmax features land in 3D")):
+    # the harness runs a suite's jobs and hands the records to the report's writer
+    run_suite = lambda args: runner.run(args, write_report=report.write_report)  # noqa: E731
+    for name, module, handler, text in (
+            ("run", runner, run_suite, "run a benchmark suite (collect, train, evaluate, report)"),
+            ("report", report, report.run, "leaderboard, plots and results/index.html from the run records"),
+            ("eval", score, score.run, "score a policy (module:function or checkpoint) into the leaderboard"),
+            ("verify", verify, verify.run, "re-make a results folder's records here and compare them"),
+            ("analyze-features", features, features.run, "where two policies' spatial-softmax features land in 3D")):
         p = sub.add_parser(name, help=text)
         module.add_arguments(p)
-        p.set_defaults(handler=module.run)
+        p.set_defaults(handler=handler)
     p = sub.add_parser("check", help="a quick check of the install (envs, a small dataset, views)")
     p.add_argument("--out", default="results/check", help="output folder")
     p.set_defaults(handler=_check)

@@ -40,8 +40,10 @@ their records, and the videos and policy files these name, to
 so ``mv-bench report`` reads it). Nothing is deleted.
 
 When the jobs are done the report is written (``mv-bench report``), the leaderboard is
-printed and a summary line closes the run. Exit code 0: every job finished; 1: some
-failed (their logs are named); 2: bad input.
+printed and a summary line closes the run. The report is a layer above the harness: the
+command line hands :func:`run` its writer (:func:`mv_bench.report.write.write_report`),
+and nothing here imports it. Exit code 0: every job finished; 1: some failed (their logs
+are named); 2: bad input.
 """
 from __future__ import annotations
 
@@ -338,15 +340,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def run(args) -> int:
+def run(args, write_report=None) -> int:
     """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input or
     the results or work folder in use by another run (:mod:`mv_bench.harness.lock`:
-    held from before the records are read until this returns, however it ends)."""
+    held from before the records are read until this returns, however it ends).
+
+    ``write_report(runs_dir, out_dir, suite=NAME)`` (returning a dict with
+    ``leaderboard_md``) writes the report when the jobs are done, unless
+    ``args.no_report``; None: no report."""
     with contextlib.ExitStack() as held:
-        return _run(args, held)
+        return _run(args, held, None if args.no_report else write_report)
 
 
-def _run(args, held: contextlib.ExitStack) -> int:
+def _run(args, held: contextlib.ExitStack, write_report) -> int:
     start = time.perf_counter()
     try:
         suite = load_suite(args.suite, args.set)
@@ -416,16 +422,14 @@ def _run(args, held: contextlib.ExitStack) -> int:
                            epochs=lambda job: train_progress(job, paths))
     finally:
         backend.shutdown()
-    if not args.no_report:
-        from mv_bench.report.write import write_report
-
+    if write_report is not None:
         report = write_report(paths.runs, paths.results, suite=suite.name)
         print(report["leaderboard_md"])
     elapsed = time.perf_counter() - start
     print(f"{PROG}: suite {suite.name}: {len(outcome['done'])} jobs run, {len(finished)} skipped (finished before), "
           f"{len(outcome['failed'])} failed, {len(outcome['skipped'])} not run (a dependency failed) in "
           f"{elapsed / 60:.1f} min; records in {os.path.join(paths.runs, suite.name)}"
-          + ("" if args.no_report else f"; report {os.path.join(paths.results, 'index.html')}"))
+          + ("" if write_report is None else f"; report {os.path.join(paths.results, 'index.html')}"))
     for job_id, message in outcome["failed"].items():
         print(f"{PROG}: failed: {message}", file=sys.stderr)
     return 1 if outcome["failed"] or outcome["skipped"] else 0
