@@ -2,8 +2,8 @@
 from the base over the arc."""
 import numpy as np
 
+import clearance_helpers as clearance
 from mv_bench.robots.placement import BasePose
-from mv_bench.tasks import clearance
 
 
 def rot_z(yaw):

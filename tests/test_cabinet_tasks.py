@@ -10,12 +10,12 @@ from typing import Callable
 import numpy as np
 import pytest
 
+import clearance_helpers as clearance
 from cabinet_helpers import (check_initial_gripper_pose_in_box_and_front_closed, check_reward_terms,
                              check_success_threshold_and_hold, check_task_specifics, run_handle_expert)
 from geometry_helpers import overlap_with_base_moved_forward
 from mv_bench.experts.door import DoorExpert
 from mv_bench.experts.drawer import DrawerExpert
-from mv_bench.tasks import clearance
 from mv_bench.tasks.door import DOOR, MVDoor
 from mv_bench.tasks.drawer import DRAWER, MVDrawer
 from task_helpers import EXTREME_YAWS, check_seeded_determinism, make_task

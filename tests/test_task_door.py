@@ -7,7 +7,7 @@ freely) is tested, for both, in tests/test_cabinet_tasks.py."""
 import numpy as np
 import pytest
 
-from mv_bench.tasks import clearance
+import clearance_helpers as clearance
 from mv_bench.tasks.door import DOOR
 
 

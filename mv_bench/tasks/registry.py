@@ -70,9 +70,4 @@ def on_register(listener: Callable) -> None:
         listener(name, cls)
 
 
-def task_classes() -> dict:
-    """Short task name -> task class, in the order of definition."""
-    return dict(_CLASSES)
-
-
-__all__ = ["TASKS", "EXPERTS", "register", "unregister", "on_register", "gym_id", "default_gym_name", "task_classes"]
+__all__ = ["TASKS", "EXPERTS", "register", "unregister", "on_register", "gym_id", "default_gym_name"]

@@ -1,4 +1,5 @@
-"""Do the fixtures of a task stay clear of the robot's base, wherever the arc puts it?
+"""Shared by the tasks' tests: do the fixtures of a task stay clear of the robot's base,
+wherever the arc puts it?
 
 The base's boxes (chassis, arm column, the camera's mast, boom and housing) are visual
 only: a contact between the base and a fixture would push the base however stiff its
