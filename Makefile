@@ -18,8 +18,10 @@ $(VENV)/.installed: setup.py
 quickstart: $(VENV)/.installed
 	$(VENV)/bin/mv-bench run --suite configs/suites/quick.json --resume
 
-## test: the test suite (long simulations are behind the `slow` marker)
+## test: the layering contract (.importlinter, docs/architecture.md), then the test suite
+## (long simulations are behind the `slow` marker)
 test: $(VENV)/.installed
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 
 ## bench: the speed benchmarks (env steps against stock robosuite and against the floor of

@@ -40,7 +40,8 @@ setup(
     license_files=["NOTICE", "mv_bench/training/assets/LICENSE-manipulator-learning.txt"],
     install_requires=PINNED + EXPORT + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
-        "test": ["pytest"],
+        # import-linter: `lint-imports` checks the layering contract (.importlinter)
+        "test": ["pytest", "import-linter==2.18"],
         "ray": RAY,
     },
     entry_points={"console_scripts": ["mv-bench=mv_bench.cli:main"]},
