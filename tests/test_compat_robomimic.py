@@ -1,4 +1,4 @@
-"""Tests for mv_bench.compat.robomimic and the ``python -m mv_bench.robomimic`` launcher.
+"""Tests for mv_bench.compat.robomimic and the ``python -m mv_bench.robomimic_scripts`` launcher.
 
 They use robosuite's stock ``Lift`` task with ``Panda`` (default BASIC composite controller,
 OSC_POSE arm) and build envs the way robomimic does, from env metadata.
@@ -18,6 +18,8 @@ import torch
 
 from mv_bench import compat as mv_compat
 from mv_bench.compat import robomimic as compat
+from mv_bench.data.replay import resync_controllers
+from mv_bench.training.checkpoint import load_checkpoint
 
 mv_compat.apply()
 
@@ -82,9 +84,9 @@ def replay_drift(env, episode, reset_to):
 
 
 def launch(*args, timeout=300):
-    """Run ``python -m mv_bench.robomimic ARGS`` with stdin closed."""
+    """Run ``python -m mv_bench.robomimic_scripts ARGS`` with stdin closed."""
     return subprocess.run(
-        [sys.executable, "-m", "mv_bench.robomimic", *args],
+        [sys.executable, "-m", "mv_bench.robomimic_scripts", *args],
         cwd=REPO_ROOT,
         stdin=subprocess.DEVNULL,
         capture_output=True,
@@ -239,7 +241,7 @@ def test_resync_controllers_rebuilds_controller_state_from_sim(lowdim_env, episo
     assert not np.allclose(arm.initial_joint, joints)
     assert np.any(robot.gripper["right"].current_action != 0)
 
-    compat.resync_controllers(env.env)
+    resync_controllers(env.env)
     arm = robot.part_controllers["right"]
     np.testing.assert_array_equal(arm.initial_joint, joints)
     np.testing.assert_array_equal(arm.goal_pos, arm.ref_pos)
@@ -254,12 +256,12 @@ def test_checkpoint_with_numpy_stats_loads(tmp_path):
     with pytest.raises(pickle.UnpicklingError):
         torch.load(path)  # torch's default (weights_only=True) refuses it
     loaded = [FileUtils.load_dict_from_checkpoint(str(path)), FileUtils.maybe_dict_from_checkpoint(ckpt_path=str(path)),
-              mv_compat.load_checkpoint(str(path))]
+              load_checkpoint(str(path))]
     for ckpt in loaded:
         np.testing.assert_array_equal(ckpt["obs_normalization_stats"]["robot0_eef_pos"]["mean"], np.arange(3.0))
         assert torch.equal(ckpt["model"]["w"], torch.ones(2))
     with pytest.raises(pickle.UnpicklingError):
-        torch.load(path)  # loading through compat left torch's default as it was
+        torch.load(path)  # loading through load_checkpoint left torch's default as it was
 
 
 class Payload:
@@ -272,7 +274,7 @@ class Payload:
 def test_checkpoint_loading_refuses_arbitrary_objects(tmp_path):
     path = tmp_path / "evil.pth"
     torch.save({"model": {}, "payload": Payload()}, path)
-    for load in (FileUtils.load_dict_from_checkpoint, mv_compat.load_checkpoint):
+    for load in (FileUtils.load_dict_from_checkpoint, load_checkpoint):
         with pytest.raises(pickle.UnpicklingError):
             load(str(path))
 
@@ -284,7 +286,7 @@ def test_unknown_script_exits_2_with_one_line():
     result = launch("no_such_script")
     assert result.returncode == 2
     (line,) = launcher_stderr(result)
-    assert line.startswith("mv_bench.robomimic: error: unknown robomimic script 'no_such_script'")
+    assert line.startswith("mv_bench.robomimic_scripts: error: unknown robomimic script 'no_such_script'")
 
 
 def test_missing_dataset_exits_2(tmp_path):
@@ -292,7 +294,7 @@ def test_missing_dataset_exits_2(tmp_path):
     for args in (["--dataset", missing], [f"--dataset={missing}"]):
         result = launch("get_dataset_info", *args)
         assert result.returncode == 2
-        assert launcher_stderr(result) == [f"mv_bench.robomimic: error: --dataset {missing} does not exist"]
+        assert launcher_stderr(result) == [f"mv_bench.robomimic_scripts: error: --dataset {missing} does not exist"]
 
 
 def test_get_dataset_info(dataset):

@@ -11,7 +11,7 @@ GPUs (``--gpus``, default: the CUDA GPUs this process sees). Training jobs take
 a GPU); the other jobs run on the CPU:
 
 * **local** (default): each job is a fresh Python process (``python -m
-  mv_bench.benchmark.runner``), its output in ``<work>/logs/<job>.log``; it writes its
+  mv_bench.harness.runner``), its output in ``<work>/logs/<job>.log``; it writes its
   own record. A job process dies with the runner (Linux ``PR_SET_PDEATHSIG``). It sees
   only the GPU it was given (``CUDA_VISIBLE_DEVICES``), or none.
 * **ray** (``pip install -e .[ray]``): each job is a Ray task with ``num_cpus`` = its
@@ -40,8 +40,10 @@ their records, and the videos and policy files these name, to
 so ``mv-bench report`` reads it). Nothing is deleted.
 
 When the jobs are done the report is written (``mv-bench report``), the leaderboard is
-printed and a summary line closes the run. Exit code 0: every job finished; 1: some
-failed (their logs are named); 2: bad input.
+printed and a summary line closes the run. The report is a layer above the harness: the
+command line hands :func:`run` its writer (:func:`mv_bench.report.write.write_report`),
+and nothing here imports it. Exit code 0: every job finished; 1: some failed (their logs
+are named); 2: bad input.
 """
 from __future__ import annotations
 
@@ -57,11 +59,11 @@ import sys
 import time
 
 from mv_bench import provenance
-from mv_bench.benchmark import lock, records
-from mv_bench.benchmark.backends import LocalBackend, RayBackend, RunError
-from mv_bench.benchmark.jobs import Paths, execute, train_progress
-from mv_bench.benchmark.records import KINDS
-from mv_bench.benchmark.suite import Job, SuiteError, count_jobs, expand, load_suite
+from mv_bench.harness import lock, records
+from mv_bench.harness.backends import LocalBackend, RayBackend, RunError
+from mv_bench.harness.jobs import Paths, execute, prepare_process, train_progress
+from mv_bench.harness.records import KINDS
+from mv_bench.harness.suite import Job, SuiteError, count_jobs, expand, load_suite
 
 PROG = "mv-bench run"
 BACKENDS = ("local", "ray")
@@ -250,7 +252,7 @@ def schedule(todo: list, finished: set, backend, cpus: int, gpus: int = 0, progr
     message}, "skipped": [ids whose dependency failed]}.
 
     ``progress``: a bar per job kind. With ``epochs`` (``job -> (epochs finished, most
-    epochs)`` of a train job, :func:`mv_bench.benchmark.jobs.train_progress`) the train
+    epochs)`` of a train job, :func:`mv_bench.harness.jobs.train_progress`) the train
     bar counts epochs, read every ``poll_s`` seconds while training jobs run (a job that
     ends, early stopped or failed, counts all of its epochs), and says how many of its
     jobs are done."""
@@ -338,15 +340,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def run(args) -> int:
+def run(args, write_report=None) -> int:
     """``mv-bench run`` with parsed ``args``: 0 ok, 1 some jobs failed, 2 bad input or
-    the results or work folder in use by another run (:mod:`mv_bench.benchmark.lock`:
-    held from before the records are read until this returns, however it ends)."""
+    the results or work folder in use by another run (:mod:`mv_bench.harness.lock`:
+    held from before the records are read until this returns, however it ends).
+
+    ``write_report(runs_dir, out_dir, suite=NAME)`` (returning a dict with
+    ``leaderboard_md``) writes the report when the jobs are done, unless
+    ``args.no_report``; None: no report."""
     with contextlib.ExitStack() as held:
-        return _run(args, held)
+        return _run(args, held, None if args.no_report else write_report)
 
 
-def _run(args, held: contextlib.ExitStack) -> int:
+def _run(args, held: contextlib.ExitStack, write_report) -> int:
     start = time.perf_counter()
     try:
         suite = load_suite(args.suite, args.set)
@@ -416,16 +422,14 @@ def _run(args, held: contextlib.ExitStack) -> int:
                            epochs=lambda job: train_progress(job, paths))
     finally:
         backend.shutdown()
-    if not args.no_report:
-        from mv_bench.benchmark.report import write_report
-
+    if write_report is not None:
         report = write_report(paths.runs, paths.results, suite=suite.name)
         print(report["leaderboard_md"])
     elapsed = time.perf_counter() - start
     print(f"{PROG}: suite {suite.name}: {len(outcome['done'])} jobs run, {len(finished)} skipped (finished before), "
           f"{len(outcome['failed'])} failed, {len(outcome['skipped'])} not run (a dependency failed) in "
           f"{elapsed / 60:.1f} min; records in {os.path.join(paths.runs, suite.name)}"
-          + ("" if args.no_report else f"; report {os.path.join(paths.results, 'index.html')}"))
+          + ("" if write_report is None else f"; report {os.path.join(paths.results, 'index.html')}"))
     for job_id, message in outcome["failed"].items():
         print(f"{PROG}: failed: {message}", file=sys.stderr)
     return 1 if outcome["failed"] or outcome["skipped"] else 0
@@ -454,14 +458,13 @@ def _check_gpus(todo: list, gpus: int, where: str) -> None:
 
 def _job_main(argv=None) -> int:
     """The local backend's job process: run one job and write its record."""
-    parser = argparse.ArgumentParser(prog="python -m mv_bench.benchmark.runner")
+    parser = argparse.ArgumentParser(prog="python -m mv_bench.harness.runner")
     parser.add_argument("--job", required=True)
     parser.add_argument("--paths", required=True)
     parser.add_argument("--resume-job", action="store_true")
     args = parser.parse_args(argv)
-    import mv_bench  # noqa: F401
-
     job, paths = Job.from_dict(json.loads(args.job)), Paths(**json.loads(args.paths))
+    prepare_process(job)
     record = execute(job, paths, resume=args.resume_job, progress=True)
     records.write_record(paths.record(job), record)
     print(f"{job.id}: record {paths.record(job)}")

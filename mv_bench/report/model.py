@@ -1,20 +1,18 @@
 """The report's row model and its statistics, from the eval and train records: the
 leaderboard rows (mean over seeds, 2σ band, Wilson interval), the OOD curves and the
 view-robustness rows made from them, the training rows and the provenance of the records.
-The rules are in :mod:`mv_bench.benchmark.report`'s docstring. Everything the report
-writes (:mod:`~mv_bench.benchmark.report_text`, :mod:`~mv_bench.benchmark.report_plots`,
-:mod:`~mv_bench.benchmark.report_page`) is rendered from these rows.
+The rules are in :mod:`mv_bench.report.write`'s docstring. Everything the report
+writes (:mod:`~mv_bench.report.text`, :mod:`~mv_bench.report.plots`,
+:mod:`~mv_bench.report.page`) is rendered from these rows.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from mv_bench.benchmark import heldout as _heldout
-from mv_bench.benchmark.records import RecordError
-from mv_bench.benchmark.suite import policy_name
-
-#: the paper's names for the suite's BC policies
-POLICY_NAMES = {"bc_multiview": "π_m", "bc_fixed": "π_f"}
+from mv_bench.harness.records import RecordError
+from mv_bench.harness.suite import policy_name
+from mv_bench.report import heldout as _heldout
+from mv_bench.report.vocabulary import FIXED, MULTIVIEW, PI_F, PI_M, POLICY_NAMES
 #: the rows' fields, which are also the columns of leaderboard.csv, robustness.csv, training.csv
 LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_view", "demos", "success_mean",
                       "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes",
@@ -72,11 +70,11 @@ def _band(rates: list) -> float | None:
 def policy_order(policy: str) -> tuple:
     """Sort key: π_m, π_f, then the other policies by name (so too :func:`view_order`
     for T_m, T_f and the other views, and :func:`demos_order`: by count, None last)."""
-    return (0, "") if policy == "bc_multiview" else (1, "") if policy == "bc_fixed" else (2, policy)
+    return (0, "") if policy == PI_M else (1, "") if policy == PI_F else (2, policy)
 
 
 def view_order(view: str) -> tuple:
-    return (0, "") if view == "multiview" else (1, "") if view == "fixed" else (2, view)
+    return (0, "") if view == MULTIVIEW else (1, "") if view == FIXED else (2, view)
 
 
 def demos_order(demos) -> tuple:
@@ -149,7 +147,7 @@ def robustness(curves: dict) -> list:
     """View-robustness rows (dicts with :data:`ROBUSTNESS_FIELDS`) from :func:`ood_curves`:
     the width-weighted mean of the per-range mean success (None when every range has zero
     width), the training yaws, and the interpolation and extrapolation scores
-    (:func:`mv_bench.benchmark.heldout.scores`), sorted like the leaderboard."""
+    (:func:`mv_bench.report.heldout.scores`), sorted like the leaderboard."""
     rows = []
     for (suite, task, policy, train_view, demos), curve in curves.items():
         points = curve["points"]
@@ -205,6 +203,6 @@ def provenance(records: list) -> dict:
             "versions": distinct(r.get("versions") for r in records if r.get("versions"))}
 
 
-__all__ = ["POLICY_NAMES", "LEADERBOARD_FIELDS", "ROBUSTNESS_FIELDS", "TRAINING_FIELDS", "check", "wilson_interval",
+__all__ = ["LEADERBOARD_FIELDS", "ROBUSTNESS_FIELDS", "TRAINING_FIELDS", "check", "wilson_interval",
            "policy_order", "view_order", "demos_order", "label", "leaderboard", "ood_curves", "robustness", "training",
            "provenance"]

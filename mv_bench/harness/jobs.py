@@ -25,9 +25,9 @@ import os
 import shutil
 import time
 
-from mv_bench.benchmark import records
+from mv_bench.harness import records
+from mv_bench.harness.suite import Job
 from mv_bench.io import atomic_path, file_sha256
-from mv_bench.benchmark.suite import Job
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,11 +183,11 @@ def evaluate_condition(policy_factory, task: str, eval_view: str, yaw_range, epi
                        workers: int, lanes: int, results: str, suite: str, job_id: str, videos: bool,
                        progress: bool, observations: str = "policy") -> dict:
     """Evaluate ``policy_factory()``'s policy in one condition (``eval_view``, and base yaws
-    in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.benchmark.evaluate.evaluate`,
+    in ``yaw_range`` [lo, hi] radians unless None) with :func:`mv_bench.harness.evaluate.evaluate`,
     giving it the ``observations`` (:data:`OBSERVATIONS`), its GIFs (``videos``) in
     ``<results>/videos/<suite>/``; returns the record's result fields
     (:func:`records.eval_result_fields`)."""
-    from mv_bench.benchmark.evaluate import evaluate
+    from mv_bench.harness.evaluate import evaluate
     from mv_bench.tasks import POLICY_KEYS
 
     if observations not in OBSERVATIONS:
@@ -221,6 +221,24 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
                                      p["yaw_range"], p["episodes"], p["env_seed"], p["workers"], p["lanes"],
                                      paths.results, paths.suite, job.id, p["videos"], progress))
     return fields
+
+
+#: the job kinds that build robomimic policies (a collect job needs no robomimic)
+ROBOMIMIC_KINDS = ("train", "eval")
+
+
+def prepare_process(job: Job) -> None:
+    """Make this process ready to run ``job``: register mv_bench's robot and tasks with
+    robosuite (importing :mod:`mv_bench`) and, for a train or eval job, adapt robomimic
+    (:func:`mv_bench.compat.apply`, idempotent). The job processes call it before
+    :func:`execute`: the local backend's (``python -m mv_bench.harness.runner``) and the
+    Ray backend's workers."""
+    import mv_bench  # noqa: F401  (registers the robot and tasks)
+
+    if job.kind in ROBOMIMIC_KINDS:
+        from mv_bench import compat
+
+        compat.apply()
 
 
 def execute(job: Job, paths: Paths, resume: bool = False, progress: bool = True) -> dict:

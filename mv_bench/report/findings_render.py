@@ -1,13 +1,14 @@
 """``findings.md`` and the Findings section of ``index.html``, both from the one model of
-:mod:`mv_bench.benchmark.findings` (a list of :class:`~mv_bench.benchmark.findings.SuiteFindings`).
+:mod:`mv_bench.report.findings` (a list of :class:`~mv_bench.report.findings.SuiteFindings`).
 
 The table of a finding has one row per part, its cells defined once (:func:`part_cells`)
 and formatted for Markdown or HTML.
 """
 from __future__ import annotations
 
-from mv_bench.benchmark import findings as FD
-from mv_bench.benchmark.markup import escape, html_table, md_cell, md_table
+from mv_bench.report import findings as FD
+from mv_bench.report.markup import escape, html_table, md_cell, md_table
+from mv_bench.report.vocabulary import SYMBOLS_HTML
 
 TITLE = "Findings: does the paper's finding reproduce?"
 PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per seed", "Mean", "2 SE", "Mean ± 2 SE",
@@ -135,14 +136,10 @@ def markdown(model: list) -> str:
 
 # --------------------------------------------------------------------------- HTML
 
-_SYMBOLS = (("π_m", "π<sub>m</sub>"), ("π_f", "π<sub>f</sub>"), ("T_m", "T<sub>m</sub>"), ("T_f", "T<sub>f</sub>"),
-            ("b_φ", "b<sub>φ</sub>"))
-
-
 def _h(text) -> str:
     """Escaped text with the paper's symbols subscripted."""
     out = escape(text)
-    for plain, marked in _SYMBOLS:
+    for plain, marked in SYMBOLS_HTML:
         out = out.replace(plain, marked)
     return out
 
