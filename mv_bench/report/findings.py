@@ -1,6 +1,6 @@
 """The paper's findings, measured from the eval records, with verdicts by rules fixed in advance.
 
-Ablett et al. (2021) make four claims that the benchmark can test (docs/benchmark.md,
+Ablett et al. (2021) make four claims that the benchmark can test (docs/findings.md,
 "Findings and their verdict rules", says the same in words):
 
 F1  π_m > π_f in T_m, on Door and on PickAndInsert                      (superiority)
@@ -78,7 +78,7 @@ class Rule:
     text: str
 
     def verdict(self, values, delta: float = DELTA) -> str:
-        """The verdict for per-seed ``values`` (see docs/benchmark.md, "The three rules")."""
+        """The verdict for per-seed ``values`` (see docs/findings.md, "The three rules")."""
         values = [float(v) for v in values]
         if len(values) < MIN_SEEDS:
             return INCONCLUSIVE

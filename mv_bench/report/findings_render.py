@@ -15,7 +15,7 @@ PART_HEADER = ["Part", "Quantity", "Demos", "Seeds", "Per seed", "Episodes per s
                "Verdict"]
 #: the columns of PART_HEADER holding numbers (right-aligned in HTML)
 NUMERIC = {2, 3, 5, 6, 7, 8}
-INTRO = (f"Computed by mv-bench report from the eval records only, by the rules in docs/benchmark.md (\"Findings and "
+INTRO = (f"Computed by mv-bench report from the eval records only, by the rules in docs/findings.md (\"Findings and "
          f"their verdict rules\"). F1, F2, F4: per BC seed s, π_m's success "
          f"rate minus π_f's (seed s) on the same episodes (same env seed, episode index and base yaw). F3: per seed, "
          f"a contrast of one policy's success over groups of yaw ranges. Then the mean ± 2 SE over seeds, with "

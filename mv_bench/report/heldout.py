@@ -23,7 +23,7 @@ range of the class is left out of it. The scores are then summarised over seeds 
 ± 2 SE, SE = sd(ddof=1) / √n (:func:`mv_bench.report.findings.mean_se`); no SE with
 one seed.
 
-The held-out questions (:func:`questions`; docs/benchmark.md, "Held-out questions and
+The held-out questions (:func:`questions`; docs/findings.md, "Held-out questions and
 their verdict rules") compare each view set S with π_m, per BC seed: H1 over the ranges
 that are interpolation for both, H2 over those that are extrapolation for both, by the
 bounded-loss rule at δ. They are :class:`~mv_bench.report.findings.Finding` objects

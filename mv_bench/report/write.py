@@ -7,7 +7,7 @@ Output, in ``--out``::
 
     leaderboard.md        provenance line, the leaderboard and the view-robustness table
     findings.md           the paper's findings F1-F4: per-seed paired differences, mean
-                          ± 2 SE and a verdict by the rules of docs/benchmark.md
+                          ± 2 SE and a verdict by the rules of docs/findings.md
                           (:mod:`mv_bench.report.findings`); with view sets, also the
                           held-out questions H1, H2 (:mod:`mv_bench.report.heldout`)
     leaderboard.csv       one row per (suite, task, policy, train_view, eval_view, demos)
