@@ -1,4 +1,4 @@
-"""Tests for the pinhole-camera helpers (mv_bench.robots.camera)."""
+"""Tests for the pinhole-camera helpers (mv_bench.robots.camera) and the depth images (mv_bench.sim.depth)."""
 import math
 
 import numpy as np
@@ -8,14 +8,11 @@ from mv_bench.robots.camera import (
     MUJOCO_TO_OPTICAL,
     camera_intrinsics,
     check_rigid_transform,
-    denormalize_depth,
-    depth_images_from_zbuffer,
-    normalize_depth,
     optical_pose_from_mujoco,
     project_points,
     reproject_pixels,
-    zbuffer_to_metric,
 )
+from mv_bench.sim.depth import denormalize_depth, depth_images_from_zbuffer, normalize_depth, zbuffer_to_metric
 
 
 def random_pose(rng):

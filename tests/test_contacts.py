@@ -1,4 +1,4 @@
-"""MVEnv's contact tests (``mv_bench.tasks.contacts``) and grip-site distance give
+"""MVEnv's contact tests (``mv_bench.sim.contacts``) and grip-site distance give
 robosuite's answers: at every step of an expert episode, for every geom group a task's
 reward asks about, and both answers occur (touching and not, grasped and not), so a wrong
 mask shows."""
@@ -11,7 +11,7 @@ from robosuite.utils import sim_utils
 
 from mv_bench.experts import make_expert
 from mv_bench.tasks import make_env
-from mv_bench.tasks.contacts import ContactIndex
+from mv_bench.sim.contacts import ContactIndex
 
 
 def _groups(env):

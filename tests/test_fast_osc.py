@@ -8,8 +8,10 @@ import robosuite
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.utils.traj_utils import LinearInterpolator
 
-from mv_bench.robots import fast_osc, mv_panda
-from mv_bench.robots.fast_osc import FastOSC, _chol, is_fast_osc, use_fast_osc
+from mv_bench.robots import mv_panda
+from mv_bench.sim import fast_osc
+from mv_bench.sim.fast_osc import FastOSC, is_fast_osc, use_fast_osc
+from mv_bench.sim.osc_kernels import chol
 from mv_bench.tasks import make_env
 
 RTOL = 1e-9  # torque agreement, relative to the largest stock torque component
@@ -137,12 +139,12 @@ def test_torques_match_stock_other_configs(lift_pair, overrides):
 
 
 def test_singular_fallback_uses_stock_code(lift_pair, monkeypatch):
-    assert not _chol(np.diag([1.0, 1.0, 0.0]).copy(), 3, 1e-12)
-    assert not _chol(np.array([[1.0, 2.0], [2.0, 4.0]]), 2, 1e-12)
-    assert _chol(np.array([[4.0, 2.0], [2.0, 3.0]]), 2, 1e-12)
+    assert not chol(np.diag([1.0, 1.0, 0.0]).copy(), 3, 1e-12)
+    assert not chol(np.array([[1.0, 2.0], [2.0, 4.0]]), 2, 1e-12)
+    assert chol(np.array([[4.0, 2.0], [2.0, 3.0]]), 2, 1e-12)
     env = lift_pair[0]
     stock, fast = _controller_pair(env)
-    monkeypatch.setattr(fast_osc, "_osc_torques", lambda *a: False)  # "singular" every time
+    monkeypatch.setattr(fast_osc, "osc_torques", lambda *a: False)  # "singular" every time
     _compare_many(env, stock, fast, np.random.default_rng(3), n_states=3)
     assert fast.fast_fallbacks > 0
 

@@ -1,4 +1,4 @@
-"""The fused substep loop (``mv_bench.tasks.fast_step``) gives robosuite's trajectory bit for
+"""The fused substep loop (``mv_bench.sim.fused_step``) gives robosuite's trajectory bit for
 bit: same MuJoCo state, same observations (images included), same rewards, every task and
 view, over a seeded expert episode; and it steps aside where it must."""
 from __future__ import annotations
@@ -146,7 +146,7 @@ def test_random_actions_out_of_range_are_bit_identical(task, ref_frame):
 
 
 def test_gripper_commands_are_robosuites_for_zero_and_out_of_range_actions():
-    """The lean gripper command of the fused policy step (``MVPandaRobot._grip_command``) is
+    """The lean gripper command of the fused policy step (``mv_bench.sim.fast_grip.grip_command``) is
     robosuite's: a zero and a negative-zero action (sign 0), actions beyond [-1, 1], and runs
     of one sign that saturate the command, with the state it leaves compared at every step."""
     ref, fused = _pair("lift", "fixed", has_offscreen_renderer=False)
@@ -266,9 +266,9 @@ def test_steps_run_through_the_bindings_when_memory_use_is_high():
 def test_steps_run_through_the_bindings_without_mujocos_c_library(monkeypatch):
     """Where the C library is not the file the Linux wheel ships, every step runs on
     robosuite's path, with the same results."""
-    from mv_bench.tasks import fast_step
+    from mv_bench.sim import fused_step
 
-    monkeypatch.setattr(fast_step, "_C_FUNCTIONS", None)
+    monkeypatch.setattr(fused_step, "_C_FUNCTIONS", None)
     with _reset_pair("lift") as (ref, fused):
         _assert_steps_on_robosuites_path(ref, fused, "C library", 0.3)
 
@@ -320,9 +320,9 @@ def _record_kernel_calls(monkeypatch, env, fail=False):
     disable bit at the call); with ``fail``, the call raises RuntimeError instead."""
     import mujoco
 
-    from mv_bench.tasks import fast_step
+    from mv_bench.sim import fused_step
 
-    calls, kernel = [], fast_step._substep_loop
+    calls, kernel = [], fused_step._substep_loop
     off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
     def recording(*args):
@@ -331,7 +331,7 @@ def _record_kernel_calls(monkeypatch, env, fail=False):
             raise RuntimeError("kernel stopped")
         return kernel(*args)
 
-    monkeypatch.setattr(fast_step, "_substep_loop", recording)
+    monkeypatch.setattr(fused_step, "_substep_loop", recording)
     return calls
 
 
@@ -362,7 +362,7 @@ def test_sensors_stay_on_at_every_substep_where_code_may_count_on_them(monkeypat
     call for all 50 substeps, with the model's flags."""
     import mujoco
 
-    from mv_bench.tasks.fast_step import sensor_skip_reason
+    from mv_bench.sim.fused_step import sensor_skip_reason
 
     with _reset_pair("lift") as (ref, fused):
         model = fused.sim.model._model

@@ -1,6 +1,6 @@
 """Several envs in one process: freeing one env's render context (closing the env, or a
 hard reset rebuilding its sim) leaves every other env's images as they were, and the GL
-context that was current stays current (``mv_bench.tasks.gl_contexts``)."""
+context that was current stays current (``mv_bench.sim.gl_contexts``)."""
 import gc
 import subprocess
 import sys

@@ -19,6 +19,7 @@ import numpy as np
 
 from mv_bench.robots import camera as cam
 from mv_bench.robots.placement import BasePose
+from mv_bench.sim.depth import denormalize_depth
 
 #: largest second difference of inverse depth between neighbouring pixels, relative to the
 #: inverse depth, that :func:`depth_at` still treats as one smooth surface (a plane has
@@ -122,7 +123,7 @@ def metric_depth(depth_norm, camera: dict) -> np.ndarray:
     d = np.asarray(depth_norm, dtype=float)
     if d.ndim == 3:
         d = d[..., 0]
-    z = cam.denormalize_depth(d, float(camera["depth_near"]), float(camera["depth_far"]))
+    z = denormalize_depth(d, float(camera["depth_near"]), float(camera["depth_far"]))
     return np.where((d > 0.0) & (d < 1.0), z, np.nan)
 
 

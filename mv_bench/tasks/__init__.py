@@ -1,12 +1,12 @@
 """The mv_bench tasks. Importing this package registers them with robosuite.
 
 Importing it also makes robosuite free a render context in its own GL context
-(``mv_bench.tasks.gl_contexts``).
+(``mv_bench.sim.gl_contexts``).
 
 Each task exists in two variants with identical observation and action spaces,
 ``view="fixed"`` and ``view="multiview"`` (see ``mv_bench.tasks.base``).
 """
-from mv_bench.tasks import gl_contexts
+from mv_bench.sim import gl_contexts
 from mv_bench.tasks.base import POLICY_KEYS, VIEWS, MVEnv, NonFiniteActionError
 from mv_bench.tasks.registry import TASKS
 

@@ -23,7 +23,7 @@ def solve_arm_qpos(robot, sim, pos_B, R_B=None, q_start=None, iters=100, tol=1e-
     model = sim.model._model
     data = mujoco.MjData(model)
     data.qpos[:] = sim.data.qpos
-    data.qpos[robot._ref_base_qpos] = 0.0
+    data.qpos[robot.base_qpos_indexes] = 0.0
     qidx, vidx = np.array(robot._ref_joint_pos_indexes), np.array(robot._ref_joint_vel_indexes)
     q = np.array(robot.robot_model.init_qpos if q_start is None else q_start, dtype=float)
     lo, hi = model.jnt_range[robot._ref_joint_indexes].T

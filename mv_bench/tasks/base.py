@@ -35,29 +35,23 @@ MuJoCo geom seen at each base-camera pixel (same 64x48 image, same upright orien
 from __future__ import annotations
 
 import os
-from collections import OrderedDict
 
 import numpy as np
-import mujoco
-from robosuite import macros as robosuite_macros
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import Arena
-from robosuite.models.grippers import GripperModel
 from robosuite.models.tasks import ManipulationTask
-from robosuite.utils import binding_utils
-from robosuite.utils.observables import NO_CORRUPTION, NO_DELAY, NO_FILTER, Observable, sensor
-from robosuite.utils.transform_utils import convert_quat, mat2quat
 
-from mv_bench.robots import camera as cam
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import (FIXED_VIEW, MULTIVIEW_YAW_BOUNDS, BasePose, check_yaw_set, sample_base_pose,
                                        sample_base_pose_from_yaws)
-from mv_bench.tasks import gl_contexts, registry
+from mv_bench.sim.contacts import ContactQueries
+from mv_bench.sim.fused_step import FusedStepMixin
+from mv_bench.sim.observations import StepEndObservations
+from mv_bench.tasks import registry
 from mv_bench.tasks.arm_ik import solve_arm_qpos
-from mv_bench.tasks.contacts import ContactIndex
-from mv_bench.tasks.fast_step import FusedStepMixin
 from mv_bench.tasks.labels import GroundTruthLabels
+from mv_bench.tasks.observables import TaskObservations
 from mv_bench.tasks.scene import START_EEF_R_B, fast_render_settings
 
 VIEWS = ("fixed", "multiview")
@@ -91,7 +85,7 @@ class MVArena(Arena):
         super().__init__(os.path.join(ASSETS, "arena.xml"))
 
 
-class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
+class MVEnv(FusedStepMixin, StepEndObservations, ContactQueries, TaskObservations, GroundTruthLabels, ManipulationEnv):
     """Base class of the mv_bench tasks. See the module docstring; a task declares its
     names with ``task_name``, ``expert`` and ``gym_name`` (``mv_bench.tasks.registry``).
 
@@ -114,7 +108,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
             replay, e.g. robomimic's playback_dataset without video).
         fused_substeps: True (default) runs the physics substeps after each policy step
             in one compiled loop, False on robosuite's Python path; same trajectory
-            (``mv_bench.tasks.fast_step``).
+            (``mv_bench.sim.fused_step``).
         Other keyword arguments are robosuite's (``seed``, ``use_camera_obs`` and
         ``camera_names`` for extra views, ``has_renderer``, ...).
     """
@@ -315,7 +309,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         streak, the gripper history, filled with the current finger positions). Called at
         reset, and by ``mv_bench.compat.robomimic`` after robomimic's ``reset_to``."""
         self._success_streak = 0
-        fingers = self._finger_qpos()
+        fingers = self.robots[0].finger_qpos()
         self._gripper_history = [fingers.copy(), fingers.copy(), fingers.copy()]
 
     def _prepare_robot_start(self):
@@ -363,7 +357,7 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         info["success"] = bool(success)
         if success and not self.ignore_done:
             done = self.done = True
-        self._gripper_history = [self._finger_qpos(), *self._gripper_history[:2]]
+        self._gripper_history = [self.robots[0].finger_qpos(), *self._gripper_history[:2]]
         return reward, done, info
 
     def _check_success(self) -> bool:
@@ -375,233 +369,11 @@ class MVEnv(FusedStepMixin, GroundTruthLabels, ManipulationEnv):
         for a body's position, without its name look-ups at each call."""
         return np.linalg.norm(point_W - self.sim.data.site_xpos[self.robots[0].eef_site_id["right"]])
 
-    # --- contacts: robosuite's answers, from geom masks built once per model ----------------
-    def _contact_index(self) -> ContactIndex:
-        index = self.__dict__.get("_contacts")
-        if index is None or index.model is not self.sim.model._model:
-            index = self._contacts = ContactIndex(self.sim.model._model)
-        return index
-
-    def check_contact(self, geoms_1, geoms_2=None) -> bool:
-        """robosuite's ``check_contact`` (same answer), tested on :class:`ContactIndex` masks."""
-        if not (ContactIndex.covers(geoms_1) and (geoms_2 is None or ContactIndex.covers(geoms_2))):
-            return super().check_contact(geoms_1, geoms_2)
-        index = self._contact_index()
-        mask_2 = None if geoms_2 is None else index.mask(geoms_2)
-        return index.touching(self.sim.data._data, index.mask(geoms_1), mask_2)
-
-    def _check_grasp(self, gripper, object_geoms) -> bool:
-        """robosuite's ``_check_grasp`` (same answer): a gripper model grasps when both of
-        its finger pads touch the object (robosuite's code takes other forms, and asks this
-        method again for each gripper of a dict)."""
-        if not (isinstance(gripper, GripperModel) and ContactIndex.covers(object_geoms)):
-            return super()._check_grasp(gripper, object_geoms)
-        index = self._contact_index()
-        data, obj = self.sim.data._data, index.mask(object_geoms)
-        return all(index.touching(data, pad, obj) for pad in index.fingerpad_masks(gripper))
-
     def scaled_reward(self, raw: float) -> float:
         """A task's unnormalised reward ``raw`` (at most ``success_reward``, paid on
         success) scaled so that success pays ``reward_scale``; with ``reward_scale=None``,
         ``raw`` itself, as robosuite's own tasks do."""
         return float(raw) if self.reward_scale is None else float(raw) * self.reward_scale / self.success_reward
-
-    def _update_observables(self, force=False):
-        # robosuite polls every observable at every physics substep; ours are sampled once
-        # per control step, from the state the step ends in (see _get_observations).
-        if force:
-            super()._update_observables(force=True)
-
-    def polls_observables_at_step_end_only(self) -> bool:
-        """True if this env's ``_update_observables`` is MVEnv's (a class or an instance
-        may set its own): nothing polls the observables between substeps, and the
-        observations come from one pass at the end of a step."""
-        return getattr(self._update_observables, "__func__", None) is MVEnv._update_observables
-
-    def _get_observations(self, force_update=False):
-        """robosuite's ``_get_observations(force_update=True)`` in one pass: each enabled
-        observable updated as ``Observable.update(force=True)`` does (its sensor, corrupter
-        and filter, the cache entry, its sampling clock and delay), and the active ones
-        gathered, per modality too, as robosuite gathers them; the same dict, values and
-        observable state, without robosuite's per-observable method and property calls. An
-        env with an ``_update_observables`` of its own gets robosuite's code, which calls it."""
-        if not self.polls_observables_at_step_end_only():
-            return super()._get_observations(force_update=True)
-        cache, dt = self._obs_cache, self.model_timestep
-        observations, by_modality = OrderedDict(), OrderedDict()
-        skipped_modality = None if robosuite_macros.CONCATENATE_IMAGES else "image-state"
-        for name, o in self._observables.items():
-            if not o._enabled:
-                continue
-            o._time_since_last_sample += dt
-            # robosuite's defaults for the corrupter and the filter are identities, and its
-            # default delayer returns 0.0: their calls are skipped, their results kept
-            obs = o._sensor(cache)
-            if o._corrupter is not NO_CORRUPTION:
-                obs = o._corrupter(obs)
-            if o._filter is not NO_FILTER:
-                obs = o._filter(obs)
-            obs = np.array(obs)
-            value = obs[0] if obs.ndim == 1 and obs.shape[0] == 1 else obs
-            o._current_observed_value = value
-            cache[o.name] = np.array(value)
-            o._sampled = True
-            o._current_delay = 0.0 if o._delayer is NO_DELAY else o._delayer()
-            if o._time_since_last_sample >= o._sampling_timestep:
-                o._time_since_last_sample %= o._sampling_timestep
-                o._sampled = False
-            if o._active:
-                observations[name] = value
-                modality = o._sensor.__modality__ + "-state"
-                if modality != skipped_modality:
-                    # robosuite concatenates copies; the concatenation is a new array either way
-                    as_array = np.array([value]) if type(value) in (int, float) or not value.shape else value
-                    by_modality.setdefault(modality, []).append(as_array)
-        for modality, values in by_modality.items():
-            observations[modality] = np.concatenate(values, axis=-1)
-        return observations
-
-    # --- observations -------------------------------------------------------------------
-    def _finger_qpos(self) -> np.ndarray:
-        # the robot's index array for its gripper_qpos sensor (a fancy index: a new array)
-        return self.sim.data._data.qpos[self.robots[0]._obs_index["gripper_qpos"]]
-
-    def _render_basecam_raw(self, width, height, segmentation=False):
-        """The base camera's render in this env's GL context, with the poses up to date:
-        (rgb uint8 (H, W, 3), z-buffer float32 (H, W)), or with ``segmentation`` robosuite's
-        (H, W, 2) object types and ids; rows bottom first."""
-        context = self.sim._render_context_offscreen
-        # robosuite makes an env's GL context current only when creating it: with several
-        # envs in one process, render in the right one.
-        gl_contexts.make_current(context.gl_ctx)
-        # After mj_step the poses in mjData still belong to the state before the step;
-        # bring them up to date (positions only: no effect on the dynamics), so that an
-        # image is a function of the simulator state and a restored state renders the same.
-        model, data = self.sim.model._model, self.sim.data._data
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
-        if segmentation or width > context.con.offWidth or height > context.con.offHeight:
-            # robosuite decodes segmentation and grows the offscreen buffer
-            return self.sim.render(camera_name=self.robots[0].camera_name, width=width, height=height,
-                                   depth=not segmentation, segmentation=segmentation)
-        # robosuite's MjSim.render of an RGB-D image: the same MuJoCo calls with the same
-        # arguments, without its Python layers
-        context.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        context.cam.fixedcamid = self.sim.model.camera_name2id(self.robots[0].camera_name)
-        viewport = mujoco.MjrRect(0, 0, width, height)
-        rgb, zbuffer = np.empty((height, width, 3), dtype=np.uint8), np.empty((height, width), dtype=np.float32)
-        with binding_utils._MjSim_render_lock:
-            mujoco.mjv_updateScene(model, data, context.vopt, context.pert, context.cam, mujoco.mjtCatBit.mjCAT_ALL,
-                                   context.scn)
-            mujoco.mjr_render(viewport=viewport, scn=context.scn, con=context.con)
-            mujoco.mjr_readPixels(rgb=rgb, depth=zbuffer, viewport=viewport, con=context.con)
-        return rgb, zbuffer
-
-    def render_basecam(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
-        """Render the base camera: (rgb uint8 (H, W, 3), metric depth float32 (H, W)), row 0 at the top."""
-        return self._render_basecam_images(width, height)[:2]
-
-    def _render_basecam_images(self, width, height):
-        """The base camera's rgb uint8 (H, W, 3), metric depth float32 (H, W) in metres and
-        normalised depth float32 (H, W, 1) (``normalize_depth`` of the metric one), row 0
-        at the top, from one render."""
-        rgb, zbuf = self._render_basecam_raw(width, height)
-        extent = self.sim.model.stat.extent
-        znear, zfar = self.sim.model.vis.map.znear * extent, self.sim.model.vis.map.zfar * extent
-        metric, normalised = cam.depth_images_from_zbuffer(zbuf, znear, zfar, self.depth_near, self.depth_far)
-        return rgb[::-1], metric, normalised
-
-    def normalize_depth(self, depth_m):
-        return cam.normalize_depth(depth_m, self.depth_near, self.depth_far)
-
-    def base_to_world(self) -> np.ndarray:
-        """T_WB from the simulator."""
-        T = np.eye(4)
-        bid = self.robots[0].base_body_id
-        T[:3, :3] = self.sim.data.body_xmat[bid].reshape(3, 3)
-        T[:3, 3] = self.sim.data.body_xpos[bid]
-        return T
-
-    def _setup_observables(self):
-        observables = super()._setup_observables()
-        robot = self.robots[0]
-        eef_site = robot.eef_site_id["right"]
-
-        @sensor(modality="image")
-        def basecam_image(obs_cache):
-            rgb, _, obs_cache["_basecam_depth_normalised"] = self._render_basecam_images(
-                mv_panda.CAMERA_WIDTH, mv_panda.CAMERA_HEIGHT
-            )
-            return rgb
-
-        @sensor(modality="image")
-        def basecam_depth(obs_cache):
-            if "_basecam_depth_normalised" in obs_cache:
-                return obs_cache["_basecam_depth_normalised"]
-            return self._render_basecam_images(mv_panda.CAMERA_WIDTH, mv_panda.CAMERA_HEIGHT)[2]
-
-        @sensor(modality="robot0_proprio")
-        def robot0_base_to_eef_pos(obs_cache):
-            data, bid = self.sim.data._data, robot.base_body_id
-            R = data.xmat[bid].reshape(3, 3)
-            pos = R.T @ (data.site_xpos[eef_site] - data.xpos[bid])
-            obs_cache["_eef_R_B"] = R.T @ data.site_xmat[eef_site].reshape(3, 3)
-            return pos
-
-        @sensor(modality="robot0_proprio")
-        def robot0_base_to_eef_quat(obs_cache):
-            if "_eef_R_B" not in obs_cache:
-                robot0_base_to_eef_pos(obs_cache)
-            return mat2quat(obs_cache["_eef_R_B"])
-
-        @sensor(modality="robot0_proprio")
-        def robot0_gripper_qpos_history(obs_cache):
-            return np.concatenate(self._gripper_history)
-
-        @sensor(modality="object")
-        def base_pose(obs_cache):
-            return robot.base_pose_array()
-
-        sensors = [robot0_base_to_eef_pos, robot0_base_to_eef_quat, robot0_gripper_qpos_history, base_pose]
-        if self.has_offscreen_renderer:
-            sensors = [basecam_image, basecam_depth] + sensors
-        for s in sensors:
-            observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
-        if self.use_object_obs:
-            for s in self._object_sensors():
-                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
-        return observables
-
-    def _object_sensors(self) -> list:
-        """Privileged object-state sensors (modality "object"); tasks override."""
-        return []
-
-    def _body_pose_sensors(self, name: str, body_id_attr: str) -> list:
-        """Two privileged sensors, ``{name}_pos`` and ``{name}_quat`` (xyzw), of a body
-        whose id the env stores in attribute ``body_id_attr``."""
-
-        def pos(obs_cache):
-            return np.array(self.sim.data._data.xpos[getattr(self, body_id_attr)])
-
-        def quat(obs_cache):
-            return convert_quat(np.array(self.sim.data._data.xquat[getattr(self, body_id_attr)]), to="xyzw")
-
-        pos.__name__, quat.__name__ = f"{name}_pos", f"{name}_quat"
-        return [sensor(modality="object")(pos), sensor(modality="object")(quat)]
-
-    # --- metadata for datasets and analysis -----------------------------------------------
-    def camera_metadata(self) -> dict:
-        """Everything needed to reproject basecam pixels without the simulator."""
-        return OrderedDict(
-            camera_name=self.robots[0].camera_name,
-            width=mv_panda.CAMERA_WIDTH,
-            height=mv_panda.CAMERA_HEIGHT,
-            fovy_deg=mv_panda.CAMERA_FOVY_DEG,
-            intrinsics=self.camera_K.tolist(),
-            T_base_camera=self.T_BC.tolist(),
-            depth_near=self.depth_near,
-            depth_far=self.depth_far,
-        )
 
 
 __all__ = ["MVEnv", "MVArena", "VIEWS", "POLICY_KEYS", "NonFiniteActionError"]

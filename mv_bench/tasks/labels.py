@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 
 from mv_bench.robots import mv_panda
+from mv_bench.sim import render
 
 #: per-pixel ground-truth classes of ``MVEnv.basecam_labels``
 LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_OBJECT = 0, 1, 2
@@ -13,14 +14,14 @@ LABEL_NAMES = ("elsewhere", "gripper", "object")
 
 
 class GroundTruthLabels:
-    """``MVEnv``'s segmentation methods; they need its ``_render_basecam_raw``, ``sim``,
-    ``robots`` and ``task_object_bodies``."""
+    """``MVEnv``'s segmentation methods; they need its ``sim``, ``robots`` and
+    ``task_object_bodies``."""
 
     def render_basecam_segmentation(self, width=mv_panda.CAMERA_WIDTH, height=mv_panda.CAMERA_HEIGHT):
         """The MuJoCo geom seen at each base-camera pixel: int32 (H, W) geom ids, -1 where
         no geom is (or something other than a geom), row 0 at the top, pixel for pixel
         the image of :meth:`render_basecam` in the same state."""
-        seg = self._render_basecam_raw(width, height, segmentation=True)
+        seg = render.render_camera(self.sim, self.robots[0].camera_name, width, height, segmentation=True)
         # (H, W, 2): MuJoCo object type and id per pixel, bottom row first
         ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
         return ids[::-1].astype(np.int32)

@@ -8,7 +8,8 @@ a control step. :class:`ContactIndex` turns each group into a boolean mask over 
 geoms once, and tests all active contacts of ``MjData`` against the masks at once. The
 answer is the same: a contact pairs the groups if (geom1 in group 1 and geom2 in group 2)
 or (geom1 in group 2 and geom2 in group 1), with "any geom" for a missing group 2; names
-that the model lacks match no contact, as in robosuite.
+that the model lacks match no contact, as in robosuite. :class:`ContactQueries` is the env
+mixin that answers robosuite's ``check_contact`` and ``_check_grasp`` from such an index.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import numpy as np
 from robosuite.models.base import MujocoModel
 from robosuite.models.grippers import GripperModel
 
-__all__ = ["ContactIndex"]
+__all__ = ["ContactIndex", "ContactQueries"]
 
 
 class ContactIndex:
@@ -92,3 +93,33 @@ def _any_contact(pairs, mask_1, mask_2, any_geom):
         elif (mask_1[a] and mask_2[b]) or (mask_1[b] and mask_2[a]):
             return True
     return False
+
+
+class ContactQueries:
+    """Env mixin (before robosuite's env class in the bases): robosuite's ``check_contact``
+    and ``_check_grasp``, same answers, tested on the masks of a :class:`ContactIndex` of
+    the env's current model (built anew when a hard reset makes a new model)."""
+
+    def _contact_index(self) -> ContactIndex:
+        index = self.__dict__.get("_contacts")
+        if index is None or index.model is not self.sim.model._model:
+            index = self._contacts = ContactIndex(self.sim.model._model)
+        return index
+
+    def check_contact(self, geoms_1, geoms_2=None) -> bool:
+        """robosuite's ``check_contact`` (same answer), tested on :class:`ContactIndex` masks."""
+        if not (ContactIndex.covers(geoms_1) and (geoms_2 is None or ContactIndex.covers(geoms_2))):
+            return super().check_contact(geoms_1, geoms_2)
+        index = self._contact_index()
+        mask_2 = None if geoms_2 is None else index.mask(geoms_2)
+        return index.touching(self.sim.data._data, index.mask(geoms_1), mask_2)
+
+    def _check_grasp(self, gripper, object_geoms) -> bool:
+        """robosuite's ``_check_grasp`` (same answer): a gripper model grasps when both of
+        its finger pads touch the object (robosuite's code takes other forms, and asks this
+        method again for each gripper of a dict)."""
+        if not (isinstance(gripper, GripperModel) and ContactIndex.covers(object_geoms)):
+            return super()._check_grasp(gripper, object_geoms)
+        index = self._contact_index()
+        data, obj = self.sim.data._data, index.mask(object_geoms)
+        return all(index.touching(data, pad, obj) for pad in index.fingerpad_masks(gripper))

@@ -7,7 +7,8 @@ torques into ``ctrl``, ``sim.step2``, ``_update_observables``. In an mv_bench en
 first substep of a control step (the *policy step*: new goals, the gripper command, the
 robot's proprioceptive buffers) does anything but recompute the arm's OSC torques; the
 other substeps (``MVPandaRobot.control`` with ``policy_step=False``) read the arm state,
-compute the torques and write them, and ``MVEnv._update_observables`` does nothing.
+compute the torques and write them, and the env's ``_update_observables``
+(``mv_bench.sim.observations.StepEndObservations``) does nothing.
 
 :class:`FusedStepMixin` runs a control step as: ``sim.step1`` of the policy substep (through
 the bindings); ``MVPandaRobot.fused_policy_step``, the policy substep's control in Python
@@ -16,7 +17,7 @@ less the arm's torques (the arm's origin and goal, and the gripper's command int
 applied when a buffer is read); then one compiled (numba) loop over all
 50 substeps, the first entered after its ``mj_step1``, that calls MuJoCo's C functions
 ``mj_step1``, ``mj_jacSite`` and ``mj_step2`` itself, with FastOSC's kernels
-(``_gather_state``, ``_osc_torques``) on the same MjData arrays, in the same order and with
+(``osc_kernels.gather_state``, ``osc_kernels.osc_torques``) on the same MjData arrays, in the same order and with
 the same inputs as the Python path. The trajectory is therefore the same bit for bit
 (tests/test_fused_substeps.py checks it on every task): nothing is approximated, only the
 Python between the calls is gone.
@@ -30,7 +31,8 @@ What stays on robosuite's code (``fused_substeps=False`` runs everything there):
   controller off FastOSC's fast path, a composite or gripper controller other than
   ``fused_policy_step`` covers (``MVPandaRobot.fused_policy_reason``), ``lite_physics=False``,
   an env or robot class (or instance) with its own ``_pre_action`` or ``control``, an env
-  whose ``_update_observables`` is not MVEnv's (which polls nothing between steps), or
+  whose ``_update_observables`` is not ``StepEndObservations``' (which polls nothing
+  between steps), or
   MjData whose peak arena-and-stack use has passed half of its memory (``narena``).
 
 Sensors. MuJoCo evaluates every sensor at every substep (the position and velocity stages
@@ -66,8 +68,7 @@ from numba import types
 from numba.extending import intrinsic
 from robosuite.environments.robot_env import RobotEnv
 
-from mv_bench.robots.fast_osc import _NULLSPACE_KP, _NULLSPACE_KV, _gather_state, _osc_torques
-from mv_bench.robots.mv_panda import MVPandaRobot
+from mv_bench.sim.osc_kernels import NULLSPACE_KP, NULLSPACE_KV, gather_state, osc_torques
 
 __all__ = ["FusedStepMixin", "sensor_skip_reason"]
 
@@ -148,7 +149,7 @@ def _substep_loop(
 
     Returns ``2 k`` when substeps ``k0 .. k-1`` are done (``k == n``: all of them), or
     ``2 k + 1`` when substep ``k`` stopped after its ``mj_step1`` because the torques need
-    the stock controller (``_osc_torques`` found a singular matrix)."""
+    the stock controller (``osc_torques`` found a singular matrix)."""
     n_arm = torques.shape[0]
     jac6_p = np.uint64(jac6.ctypes.data)
     jacb_p = np.uint64(jacb.ctypes.data)
@@ -157,7 +158,7 @@ def _substep_loop(
         if k > k0 or not k0_after_step1:
             _call_step(fn_step1, m, d)
         _call_jac_site(fn_jac_site, m, d, jac6_p, jac6_p + half, np.int32(sid))
-        _gather_state(
+        gather_state(
             jac6, qvel, qpos, qM, m_src, qpos_idx, qvel_idx, site_xpos, site_xmat, sid,
             ref_pos, ref_ori_mat, ref_vel6, J_full, joint_pos, joint_vel, mass_matrix,
         )  # fmt: skip
@@ -167,10 +168,10 @@ def _substep_loop(
                 origin_ori[i, j] = site_xmat[base_sid, 3 * i + j]
         if base_moving:
             _call_jac_site(fn_jac_site, m, d, jacb_p, jacb_p + half, np.int32(base_sid))
-        ok = _osc_torques(
+        ok = osc_torques(
             mass_matrix, J_full, ref_pos, ref_ori_mat, ref_vel6, jacb, qvel, base_moving,
             origin_pos, origin_ori, goal_pos, goal_ori, base_frame,
-            kp, kd, q0, joint_pos, joint_vel, qfrc_bias, qvel_idx, uncouple, _NULLSPACE_KP, _NULLSPACE_KV, torques,
+            kp, kd, q0, joint_pos, joint_vel, qfrc_bias, qvel_idx, uncouple, NULLSPACE_KP, NULLSPACE_KV, torques,
         )  # fmt: skip
         if not ok:
             return 2 * k + 1
@@ -206,8 +207,17 @@ def sensor_skip_reason(model) -> str | None:
 
 class FusedStepMixin:
     """Env mixin (before robosuite's env class in the bases) that sets each control step's
-    goals with ``MVPandaRobot.fused_policy_step`` and runs its substeps in
+    goals with the robot's ``fused_policy_step`` and runs its substeps in
     :func:`_substep_loop`; see the module docstring.
+
+    What it asks of the env: ``polls_observables_at_step_end_only()``
+    (``mv_bench.sim.observations.StepEndObservations``). Of its one robot
+    (``MVPandaRobot``): ``fused_policy_reason()`` (None where ``fused_policy_step`` covers
+    the policy substep's control, and ``control`` is the one the loop stands in for),
+    ``fused_policy_step(action)``, a :class:`~mv_bench.sim.fast_osc.FastOSC` as
+    ``part_controllers["right"]``, and the arm's actuation: ``arm_actuators`` (actuator
+    ids), ``arm_ctrl_range`` ((2, n) lower and upper ``ctrl`` bounds, N m) and
+    ``arm_origin_site`` (site id of the arm's base site, the controller's origin).
 
     Args:
         fused_substeps: True (default) for the fused loop; False for robosuite's
@@ -230,11 +240,11 @@ class FusedStepMixin:
         # bound methods, so that a class override and one set on the instance both count
         if getattr(self._pre_action, "__func__", None) is not RobotEnv._pre_action:
             return f"{type(self).__name__} overrides _pre_action"
-        # the loop skips the per-substep observable polls, which MVEnv's version makes no-ops
+        # the loop skips the per-substep observable polls, which StepEndObservations makes no-ops
         if not self.polls_observables_at_step_end_only():
             return f"{type(self).__name__} overrides _update_observables"
-        if len(self.robots) != 1 or getattr(self.robots[0].control, "__func__", None) is not MVPandaRobot.control:
-            return "not one MVPandaRobot (or one with its own control)"
+        if len(self.robots) != 1 or not callable(getattr(self.robots[0], "fused_policy_reason", None)):
+            return "not one robot with a fused policy step"
         reason = self.robots[0].fused_policy_reason()
         if reason is not None:
             return reason
@@ -272,16 +282,14 @@ class FusedStepMixin:
         policy step (the goals are set before)."""
         robot = self.robots[0]
         arm = robot.part_controllers["right"]
-        if arm._d is not self.sim.data._data:
-            arm._bind_data()
-        m, d = arm._m, arm._d
-        n_arm = arm._n
+        osc = arm.kernel_state()
+        m, d, n_arm = osc.model, osc.data, osc.n
         # fresh per control step, as the Python path makes them fresh per substep
         joint_pos, joint_vel = np.empty(n_arm), np.empty(n_arm)
         mass_matrix, torques = np.empty((n_arm, n_arm)), np.empty(n_arm)
         origin_pos, origin_ori = np.empty(3), np.empty((3, 3))
-        lo, hi = robot._arm_ctrl_range
-        act_idx = np.asarray(robot._arm_actuators, dtype=np.int64)
+        lo, hi = robot.arm_ctrl_range
+        act_idx = np.asarray(robot.arm_actuators, dtype=np.int64)
         kernel_did_last = False
         flags = m.opt.disableflags
         # substeps before sensors_from run without sensors (module docstring)
@@ -293,8 +301,8 @@ class FusedStepMixin:
                 code = _substep_loop(
                     *_C_FUNCTIONS, m._address, d._address, k, end, after_step1,
                     d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl,
-                    arm._m_src, arm._qpos_idx, arm._qvel_idx, arm._sid, arm._base_sid, arm._base_moving,
-                    arm._jac6, arm._jacb, arm.ref_pos, arm.ref_ori_mat, arm._ref_vel6, arm.J_full,
+                    osc.m_src, osc.qpos_idx, osc.qvel_idx, osc.sid, osc.base_sid, osc.base_moving,
+                    osc.jac6, osc.jacb, arm.ref_pos, arm.ref_ori_mat, osc.ref_vel6, arm.J_full,
                     joint_pos, joint_vel, mass_matrix, origin_pos, origin_ori,
                     arm.goal_pos, arm.goal_ori, arm.input_ref_frame == "base", arm.kp, arm.kd, arm.initial_joint,
                     bool(arm.uncoupling), act_idx, lo, hi, torques,
@@ -318,6 +326,6 @@ class FusedStepMixin:
         if kernel_did_last:
             # the controller state that the Python path leaves after the last substep
             arm.joint_pos, arm.joint_vel, arm.mass_matrix, arm.torques = joint_pos, joint_vel, mass_matrix, torques
-            sid = robot._arm_origin_site
+            sid = robot.arm_origin_site
             arm.update_origin(d.site_xpos[sid], d.site_xmat[sid].reshape(3, 3))
             arm.new_update = True

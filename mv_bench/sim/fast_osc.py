@@ -42,7 +42,7 @@ Installing: ``use_fast_osc(robot)`` converts one robot's loaded stock OSC arm co
 (never globally: a stock robot in the same process keeps stock controllers).
 ``MVPandaRobot`` calls it from its ``_load_controller``, so every controller (re)load, e.g.
 in ``Robot.reset``, gets FastOSC again. In mv_bench's envs the substeps after a policy step
-call this module's kernels from ``mv_bench.tasks.fast_step``'s compiled loop instead of
+call the kernels (``mv_bench.sim.osc_kernels``) from ``mv_bench.sim.fused_step``'s compiled loop instead of
 ``update``/``run_controller``, and the policy step sets the goal with ``set_goal_lean``
 (robosuite's arithmetic, less what it discards); the state they leave is the same.
 """
@@ -50,231 +50,46 @@ from __future__ import annotations
 
 import logging
 
+from typing import NamedTuple
+
 import mujoco
-import numba
 import numpy as np
 from robosuite.controllers.composite.composite_controller import CompositeController
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.utils import transform_utils as T
 
-__all__ = ["FastOSC", "use_fast_osc", "is_fast_osc"]
+from mv_bench.sim.osc_kernels import (NULLSPACE_KP, NULLSPACE_KV, body_has_dofs_above, gather_state, mass_index_map,
+                                      osc_torques)
+
+__all__ = ["FastOSC", "OSCKernelState", "use_fast_osc", "is_fast_osc"]
 
 logger = logging.getLogger(__name__)
 
-# Gains of robosuite's nullspace posture term (control_utils.nullspace_torques defaults).
-_NULLSPACE_KP = 10.0
-_NULLSPACE_KV = np.sqrt(_NULLSPACE_KP) * 2
-# A Cholesky pivot below this fraction of the matrix's largest diagonal entry means the
-# matrix is numerically singular (condition number >~ 1e12); the stock controller's pinv
-# may then differ from an inverse, so that substep is computed by the stock code instead.
-_PIVOT_RTOL = 1e-12
+class OSCKernelState(NamedTuple):
+    """What the compiled kernels take from a :class:`FastOSC` besides its robosuite
+    attributes (``ref_pos``, ``J_full``, ``goal_pos``, gains, ...): the MuJoCo handles, index
+    maps and buffers built by its fast-path setup (see :meth:`FastOSC.kernel_state`)."""
 
-_njit = numba.njit(cache=True, error_model="numpy", nogil=True)
-
-
-# --------------------------------------------------------------------------------------
-# Compiled kernels
-# --------------------------------------------------------------------------------------
-@_njit
-def _gather_state(
-    jac6, qvel, qpos, qM, m_src, qpos_idx, qvel_idx, site_xpos, site_xmat, sid,
-    ref_pos, ref_ori_mat, ref_vel6, J_full, joint_pos, joint_vel, mass_matrix,
-):  # fmt: skip
-    """Fill the controller state from MjData (what Controller.update computes)."""
-    nv = qvel.shape[0]
-    n = qvel_idx.shape[0]
-    for r in range(6):
-        s = 0.0
-        for k in range(nv):
-            s += jac6[r, k] * qvel[k]
-        ref_vel6[r] = s
-        for c in range(n):
-            J_full[r, c] = jac6[r, qvel_idx[c]]
-    for i in range(3):
-        ref_pos[i] = site_xpos[sid, i]
-        for j in range(3):
-            ref_ori_mat[i, j] = site_xmat[sid, 3 * i + j]
-    for i in range(n):
-        joint_pos[i] = qpos[qpos_idx[i]]
-        joint_vel[i] = qvel[qvel_idx[i]]
-        for j in range(n):
-            src = m_src[i, j]
-            mass_matrix[i, j] = qM[src] if src >= 0 else 0.0
-
-
-@_njit
-def _chol(A, n, rtol):
-    """In-place lower Cholesky factor of the leading n x n block of A. False if the
-    matrix is not (numerically) positive definite."""
-    dmax = 0.0
-    for i in range(n):
-        if A[i, i] > dmax:
-            dmax = A[i, i]
-    tol = rtol * dmax
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        if not s > tol:  # also catches NaN
-            return False
-        ljj = np.sqrt(s)
-        A[j, j] = ljj
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / ljj
-    return True
-
-
-@_njit
-def _chol_solve(L, n, b):
-    """Solve (L L^T) x = b in place (b has length n)."""
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * b[k]
-        b[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = b[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * b[k]
-        b[i] = t / L[i, i]
-
-
-@_njit
-def _osc_torques(
-    M, J, ref_pos, R, ref_vel6, jac_base, qvel, base_moving,
-    origin_pos, origin_ori, goal_pos, goal_ori, base_frame,
-    kp, kd, q0, q, qd, qfrc_bias, qvel_idx, uncouple, null_kp, null_kv, out,
-):  # fmt: skip
-    """robosuite's OSC law (osc.py run_controller, no interpolators) into ``out``.
-
-    Returns False (``out`` undefined) if a matrix that the stock code inverts/pinvs is
-    numerically singular."""
-    n = M.shape[0]
-    nv = qvel.shape[0]
-
-    # Velocity of the arm's base site (get_site_xvelp/xvelr of "<prefix><arm>_center").
-    bv = np.zeros(6)
-    if base_moving:
-        for r in range(6):
-            s = 0.0
-            for k in range(nv):
-                s += jac_base[r, k] * qvel[k]
-            bv[r] = s
-
-    # Desired pose in the world.
-    dp = np.empty(3)
-    Rd = np.empty((3, 3))
-    if base_frame:
-        for i in range(3):
-            s = 0.0
-            for k in range(3):
-                s += origin_ori[i, k] * goal_pos[k]
-            dp[i] = origin_pos[i] + s
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += origin_ori[i, k] * goal_ori[k, j]
-                Rd[i, j] = s
-    else:
-        for i in range(3):
-            dp[i] = goal_pos[i]
-            for j in range(3):
-                Rd[i, j] = goal_ori[i, j]
-
-    # orientation_error(desired, current) = 0.5 * sum_c current[:, c] x desired[:, c]
-    e0 = 0.0
-    e1 = 0.0
-    e2 = 0.0
-    for c in range(3):
-        a0, a1, a2 = R[0, c], R[1, c], R[2, c]
-        b0, b1, b2 = Rd[0, c], Rd[1, c], Rd[2, c]
-        e0 += a1 * b2 - a2 * b1
-        e1 += a2 * b0 - a0 * b2
-        e2 += a0 * b1 - a1 * b0
-    ori_err = np.empty(3)
-    ori_err[0] = 0.5 * e0
-    ori_err[1] = 0.5 * e1
-    ori_err[2] = 0.5 * e2
-
-    # Desired force (pos) and torque (ori): kp * err + kd * vel_err.
-    wrench = np.empty(6)
-    for i in range(3):
-        wrench[i] = (dp[i] - ref_pos[i]) * kp[i] + (-(ref_vel6[i] - bv[i])) * kd[i]
-        wrench[3 + i] = ori_err[i] * kp[3 + i] + (-(ref_vel6[3 + i] - bv[3 + i])) * kd[3 + i]
-
-    # X = M^-1 J^T (n x 6) through a Cholesky factor of the arm mass matrix.
-    L = M.copy()
-    if not _chol(L, n, _PIVOT_RTOL):
-        return False
-    X = np.empty((n, 6))
-    col = np.empty(n)
-    for r in range(6):
-        for i in range(n):
-            col[i] = J[r, i]
-        _chol_solve(L, n, col)
-        for i in range(n):
-            X[i, r] = col[i]
-
-    # Lambda^-1 = J M^-1 J^T (6 x 6); its diagonal blocks are the pos/ori Lambda^-1.
-    Li = np.empty((6, 6))
-    for a in range(6):
-        for b in range(6):
-            s = 0.0
-            for i in range(n):
-                s += J[a, i] * X[i, b]
-            Li[a, b] = s
-    Lf = Li.copy()
-    if not _chol(Lf, 6, _PIVOT_RTOL):
-        return False
-
-    # Nullspace posture term: N^T (M u) with u = kp (q0 - q) - kv qd and
-    # N = I - M^-1 J^T Lambda J, i.e. M u - J^T Lambda (J u).
-    u = np.empty(n)
-    for i in range(n):
-        u[i] = null_kp * (q0[i] - q[i]) - null_kv * qd[i]
-    z = np.empty(6)
-    for r in range(6):
-        s = 0.0
-        for i in range(n):
-            s += J[r, i] * u[i]
-        z[r] = s
-    _chol_solve(Lf, 6, z)
-
-    # Decoupled wrench.
-    dw = wrench.copy()
-    if uncouple:
-        P = np.empty((3, 3))
-        O = np.empty((3, 3))
-        for i in range(3):
-            for j in range(3):
-                P[i, j] = Li[i, j]
-                O[i, j] = Li[3 + i, 3 + j]
-        if not _chol(P, 3, _PIVOT_RTOL):
-            return False
-        if not _chol(O, 3, _PIVOT_RTOL):
-            return False
-        f = dw[:3]
-        t = dw[3:]
-        _chol_solve(P, 3, f)
-        _chol_solve(O, 3, t)
-    else:
-        _chol_solve(Lf, 6, dw)
-
-    # tau = J^T dw + gravity/bias compensation + N^T M u
-    for i in range(n):
-        s_task = 0.0
-        s_null = 0.0
-        for r in range(6):
-            s_task += J[r, i] * dw[r]
-            s_null += J[r, i] * z[r]
-        mu = 0.0
-        for k in range(n):
-            mu += M[i, k] * u[k]
-        out[i] = s_task + qfrc_bias[qvel_idx[i]] + (mu - s_null)
-    return True
+    #: the ``mujoco.MjModel`` and ``mujoco.MjData`` the arrays below belong to
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    #: the arm's degrees of freedom
+    n: int
+    #: (n, n) address in ``qM`` of each entry of the arm block of the mass matrix, -1 for zero
+    m_src: np.ndarray
+    #: the arm joints' ``qpos`` and ``qvel`` addresses, (n,) int64
+    qpos_idx: np.ndarray
+    qvel_idx: np.ndarray
+    #: site ids of the reference (end-effector) site and of the arm's base site
+    sid: int
+    base_sid: int
+    #: whether a joint lies between the base site and the world (its velocity is then read)
+    base_moving: bool
+    #: (6, nv) Jacobian buffers of the reference site and of the base site (rows: linear, angular)
+    jac6: np.ndarray
+    jacb: np.ndarray
+    #: (6,) the reference site's velocity (see :attr:`FastOSC.ref_vel6`)
+    ref_vel6: np.ndarray
 
 
 def _f64(x):
@@ -360,9 +175,9 @@ class FastOSC(OperationalSpaceController):
             logger.info("FastOSC: %s; using robosuite's OSC code", self.fast_path_reason)
             return
         # The base site can only move if a joint lies between it and the world.
-        self._base_moving = self._body_has_dofs_above(m, int(m.site_bodyid[self._base_sid]))
+        self._base_moving = body_has_dofs_above(m, int(m.site_bodyid[self._base_sid]))
         # qM (MuJoCo's legacy sparse inertia) index for each arm-block entry; -1 = zero.
-        self._m_src = self._mass_index_map(m, self._qvel_idx)
+        self._m_src = mass_index_map(m, self._qvel_idx)
 
         nv = m.nv
         self._jac6 = np.zeros((6, nv))
@@ -415,42 +230,27 @@ class FastOSC(OperationalSpaceController):
             return "qpos/qvel index length mismatch"
         return None
 
-    @staticmethod
-    def _body_has_dofs_above(m, body_id):
-        b = body_id
-        while b > 0:
-            if m.body_dofnum[b] > 0:
-                return True
-            b = int(m.body_parentid[b])
-        return False
-
-    @staticmethod
-    def _mass_index_map(m, dofs):
-        """Map (i, j) of the dofs x dofs block of M to its address in ``qM``.
-
-        Legacy qM layout: row i starts at dof_Madr[i] with the diagonal, followed by the
-        entries of i's ancestor dofs, nearest first; pairs that are not ancestor and
-        descendant are zero."""
-        pos = {int(g): a for a, g in enumerate(dofs)}
-        n = len(dofs)
-        src = -np.ones((n, n), dtype=np.int64)
-        for a, g in enumerate(dofs):
-            adr = int(m.dof_Madr[g])
-            j = int(g)
-            while j >= 0:
-                if j in pos:
-                    b = pos[j]
-                    src[a, b] = src[b, a] = adr
-                adr += 1
-                j = int(m.dof_parentid[j])
-        return src
-
     def _bind_data(self):
         """Cache the MjModel/MjData handles and the numpy views used every substep."""
         self._m = self.sim.model._model
         d = self._d = self.sim.data._data
         self._qpos, self._qvel, self._qM = d.qpos, d.qvel, d.qM
         self._site_xpos, self._site_xmat, self._qfrc_bias = d.site_xpos, d.site_xmat, d.qfrc_bias
+
+    def kernel_state(self) -> OSCKernelState:
+        """The handles and buffers the compiled kernels take, bound to the sim's MjData now
+        (bound anew first if the sim has a new MjData). Only on the fast path
+        (:func:`is_fast_osc`)."""
+        if self._d is not self.sim.data._data:
+            self._bind_data()
+        return OSCKernelState(self._m, self._d, self._n, self._m_src, self._qpos_idx, self._qvel_idx, self._sid,
+                              self._base_sid, self._base_moving, self._jac6, self._jacb, self._ref_vel6)
+
+    @property
+    def ref_vel6(self) -> np.ndarray:
+        """The reference site's velocity, (6,): linear (m/s) then angular (rad/s), in the
+        world frame; ``ref_pos_vel`` and ``ref_ori_vel`` are views of its halves. Fast path only."""
+        return self._ref_vel6
 
     def _coerce_inputs(self):
         # The kernels take float64 C arrays; numpy would promote to float64 anyway, so the
@@ -553,7 +353,7 @@ class FastOSC(OperationalSpaceController):
         self.joint_pos = np.empty(n)
         self.joint_vel = np.empty(n)
         self.mass_matrix = np.empty((n, n))
-        _gather_state(
+        gather_state(
             self._jac6, self._qvel, self._qpos, self._qM, self._m_src, self._qpos_idx, self._qvel_idx,
             self._site_xpos, self._site_xmat, self._sid,
             self.ref_pos, self.ref_ori_mat, self._ref_vel6, self.J_full,
@@ -571,12 +371,12 @@ class FastOSC(OperationalSpaceController):
         if self._base_moving:
             mujoco.mj_jacSite(self._m, self._d, self._jacbp, self._jacbr, self._base_sid)
         torques = np.empty(self._n)
-        ok = _osc_torques(
+        ok = osc_torques(
             self.mass_matrix, self.J_full, self.ref_pos, self.ref_ori_mat, self._ref_vel6,
             self._jacb, self._qvel, self._base_moving,
             self.origin_pos, self.origin_ori, self.goal_pos, self.goal_ori, base_frame,
             self.kp, self.kd, self.initial_joint, self.joint_pos, self.joint_vel,
-            self._qfrc_bias, self._qvel_idx, bool(self.uncoupling), _NULLSPACE_KP, _NULLSPACE_KV, torques,
+            self._qfrc_bias, self._qvel_idx, bool(self.uncoupling), NULLSPACE_KP, NULLSPACE_KV, torques,
         )  # fmt: skip
         if not ok:
             # Numerically singular M or Lambda^-1: let the stock pinv-based code decide.
