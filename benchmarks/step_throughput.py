@@ -12,8 +12,9 @@ The floor. Alongside each of our control steps, on the same state, the script ti
 robosuite's step cannot avoid: the physics alone (``mj_step`` x the substeps of a control
 step, on a copy of the env's MjData, the controls held, sensors at every substep; our loop
 evaluates them at the last substep only, so it does a little less than this) and the base
-camera's render and readback alone (``_render_basecam_raw``: poses, scene update, render,
-one RGB-D readback). The floor is their sum; our step is reported as a multiple of it.
+camera's render and readback alone (``mv_bench.sim.render.render_camera``: poses, scene
+update, render, one RGB-D readback). The floor is their sum; our step is reported as a
+multiple of it.
 
 Two loops of ours. The ratio to stock compares like with like: both envs stepping in a
 plain loop (``Stepper.rate``), as the baseline always is (and as our side was measured
@@ -41,6 +42,7 @@ import numpy as np  # noqa: E402
 import robosuite  # noqa: E402
 
 import mv_bench  # noqa: E402,F401  (registers the robot and tasks)
+from mv_bench.sim.render import render_camera  # noqa: E402
 from mv_bench.tasks import TASKS, make_env  # noqa: E402
 
 
@@ -82,6 +84,7 @@ class Stepper:
         env.sim._render_context_offscreen.gl_ctx.make_current()
         m, substeps = env.sim.model._model, int(env.control_timestep / env.model_timestep)
         width, height = env.camera_metadata()["width"], env.camera_metadata()["height"]
+        camera = env.robots[0].camera_name
         step_s, physics_s, render_s = [], [], []
         for _ in range(steps):
             start = _clocks()
@@ -92,7 +95,7 @@ class Stepper:
             mujoco.mj_step(m, scratch, nstep=substeps)
             physics_s.append(_clocks() - start)
             start = _clocks()
-            env._render_basecam_raw(width, height)
+            render_camera(env.sim, camera, width, height)
             render_s.append(_clocks() - start)
             if done:
                 start = _clocks()
