@@ -14,7 +14,7 @@ Modules (each one's public names in its ``__all__``):
 * ``gl_contexts``: robosuite's render contexts freed in their own GL context.
 * ``contacts``: :class:`ContactQueries`, robosuite's contact tests on geom masks.
 
-This package imports robosuite, MuJoCo, numba and numpy only: nothing of
+This package imports robosuite, MuJoCo, numba (llvmlite) and numpy only: nothing of
 ``mv_bench.robots``, ``mv_bench.tasks`` or above. What it needs of a robot or an env is
 named in the docstrings of the mixins that need it.
 """
