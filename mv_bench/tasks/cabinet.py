@@ -25,7 +25,7 @@ Contacts between the moving front and the carcass are excluded (``exclude`` worl
 and the parts keep a few millimetres of clearance, so the joints' damping and friction
 alone resist the motion.
 
-The clearance of the cabinet from the base is checked with ``mv_bench.tasks.clearance``.
+The clearance of the cabinet from the base is checked by the tests (``tests/clearance_helpers.py``).
 The scripted experts that open these fronts live in ``mv_bench.experts`` (``handle``,
 ``door``, ``drawer``).
 """
