@@ -6,6 +6,7 @@ Fixtures built here: a 4-demo MVDoor dataset of 10-step scripted reaches, a ``bc
 is tested is the plumbing, not the policy), and two recorded episodes of the Door expert,
 which a stateful callable policy replays to succeed.
 """
+import json
 import multiprocessing as mp
 import os
 import signal
@@ -135,6 +136,33 @@ def test_act_batch_equals_one_call_per_observation(checkpoints, name):
     # the helper's fallback: one call per observation
     fn = CallablePolicy(lambda obs: obs["robot0_base_to_eef_pos"].sum() * np.ones(7))
     np.testing.assert_array_equal(act_batch(fn, observations), np.stack([fn(o) for o in observations]))
+
+
+def test_the_mean_of_checkpoints_acts_with_their_mean_action_and_is_scored_from_the_command_line(
+        checkpoints, tmp_path, capsys):
+    from mv_bench.cli import main
+    from mv_bench.training.policy import MeanPolicy
+
+    paths = [checkpoints["bc"], checkpoints["ensemble"]]
+    members = [CheckpointPolicy(p) for p in paths]
+    mean = MeanPolicy([CheckpointPolicy(p) for p in paths])
+    env = make_env("door", view="multiview", horizon=20)
+    observations = [env.reset(seed=s) for s in (1, 2)]
+    env.close()
+    mean.reset()
+    expected = np.mean([np.stack([m(o) for o in observations]) for m in members], axis=0)
+    np.testing.assert_allclose(np.stack([mean(o) for o in observations]), expected, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(mean.act_batch(observations), expected, atol=1e-6, rtol=0)
+    capsys.readouterr()
+    assert main(["eval", "--policy", ",".join(paths), "--task", "door", "--view", "fixed", "--episodes", "2",
+                 "--results", str(tmp_path), "--quiet"]) == 0
+    name = os.path.basename(os.path.dirname(paths[0])) + "_mean2"
+    with open(tmp_path / "runs" / "outside" / "eval" / name / "door" / "fixed.json") as f:
+        record = json.load(f)
+    assert record["policy_source"] == ",".join(paths) and record["episodes"] == 2
+    assert main(["eval", "--policy", paths[0] + ",missing.pth", "--task", "door", "--view", "fixed",
+                 "--name", "broken", "--results", str(tmp_path)]) == 2
+    assert "missing.pth does not exist" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------------------

@@ -6,7 +6,9 @@
 
 ``--policy`` is ``module:function`` (``function()`` returns a policy: anything with
 ``reset()`` and ``__call__(obs) -> action``, see ``mv_bench.training.policy``; ``module``
-is imported with the current folder on the path) or a robomimic checkpoint ``.pth``. The
+is imported with the current folder on the path), a robomimic checkpoint ``.pth``, or
+several checkpoints separated by commas (``a.pth,b.pth``: their mean action,
+``mv_bench.training.policy.MeanPolicy``; e.g. one training's snapshots). The
 policy sees the same initial conditions as the suites' policies (env seed 100 by
 default). The record goes to ``<results>/runs/outside/eval/<name>/<task>/<view>.json``
 (suite ``outside``), and ``mv-bench report`` lists it under ``NAME``. An existing record
@@ -38,15 +40,25 @@ class ScoreError(Exception):
     """Bad input to ``mv-bench eval`` (one-line message)."""
 
 
+def checkpoint_paths(spec: str) -> list | None:
+    """The checkpoint files a policy spec names (one ``.pth``, or several joined by commas),
+    or None for a ``module:function`` spec."""
+    parts = spec.split(",")
+    return [os.path.abspath(p) for p in parts] if all(p.endswith(".pth") for p in parts) else None
+
+
 def policy_factory(spec: str):
     """A zero-argument callable making the policy ``spec`` names (see module docstring)."""
-    if spec.endswith(".pth"):
-        if not os.path.isfile(spec):
-            raise ScoreError(f"checkpoint {spec} does not exist")
-        from mv_bench.training.policy import CheckpointPolicy
+    paths = checkpoint_paths(spec)
+    if paths is not None:
+        for path in paths:
+            if not os.path.isfile(path):
+                raise ScoreError(f"checkpoint {path} does not exist")
+        from mv_bench.training.policy import CheckpointPolicy, MeanPolicy
 
-        path = os.path.abspath(spec)
-        return lambda: CheckpointPolicy(path, device="cpu")
+        if len(paths) == 1:
+            return lambda: CheckpointPolicy(paths[0], device="cpu")
+        return lambda: MeanPolicy([CheckpointPolicy(path, device="cpu") for path in paths])
     module_name, sep, attr = spec.partition(":")
     if not sep or not module_name or not attr:
         raise ScoreError(f"--policy {spec!r}: expected module:function or a .pth checkpoint")
@@ -66,9 +78,12 @@ def policy_factory(spec: str):
 
 
 def default_name(spec: str) -> str:
-    """A record-friendly name for a policy spec: the function name, or the checkpoint's folder."""
-    if spec.endswith(".pth"):
-        return os.path.basename(os.path.dirname(os.path.abspath(spec))) or "checkpoint"
+    """A record-friendly name for a policy spec: the function name, or the (first)
+    checkpoint's folder, with ``_mean<N>`` for the mean of N checkpoints."""
+    paths = checkpoint_paths(spec)
+    if paths is not None:
+        name = os.path.basename(os.path.dirname(paths[0])) or "checkpoint"
+        return name if len(paths) == 1 else f"{name}_mean{len(paths)}"
     return spec.partition(":")[2]
 
 
@@ -103,14 +118,16 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
         raise ScoreError(f"{path} exists: policy {name!r} was scored on this condition; choose another --name")
     factory = policy_factory(spec)
     train_view = None
-    if spec.endswith(".pth"):  # load it once here: a damaged or another task's checkpoint is refused up front
-        from mv_bench.training.policy import CheckpointError
+    if checkpoint_paths(spec):  # load them once here: a damaged or another task's checkpoint is refused up front
+        from mv_bench.training.policy import CheckpointError, CheckpointPolicy
 
         try:
-            probe = factory()
-            probe.check_task(env_name(task))
+            probes = [CheckpointPolicy(path, device="cpu") for path in checkpoint_paths(spec)]
+            for probe in probes:
+                probe.check_task(env_name(task))
         except CheckpointError as err:
             raise ScoreError(str(err)) from None
+        probe = probes[0]
         # scored in another view than it was trained in, on purpose: the record says which
         train_view = ((probe.ckpt.get("env_metadata") or {}).get("env_kwargs") or {}).get("view")
     start = time.perf_counter()
@@ -129,7 +146,7 @@ def score(spec: str, task: str, view: str, name: str | None = None, episodes: in
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--policy", required=True, help="module:function (returns a policy) or a checkpoint .pth")
+    parser.add_argument("--policy", required=True, help="module:function (returns a policy), a checkpoint .pth, or several joined by commas (their mean action)")
     parser.add_argument("--task", required=True, help="task name (mv-bench tasks)")
     parser.add_argument("--view", required=True, help="multiview or fixed")
     parser.add_argument("--name", default=None, help="the policy's name in the leaderboard (default: from --policy)")

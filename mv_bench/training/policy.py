@@ -23,6 +23,8 @@ when it is there and otherwise builds one policy per env.
   the per-observation calls' up to float32 rounding (PyTorch's kernels sum in an order
   that depends on the batch's size), not bit for bit.
 * :class:`CallablePolicy`: a user's function ``f(obs) -> action`` (optional ``reset``).
+* :class:`MeanPolicy`: the mean action of several policies (``mv-bench eval --policy
+  a.pth,b.pth``).
 * :func:`as_policy`: a checkpoint path, a policy, or a callable -> a policy.
 * :func:`act_batch`: a policy's actions for a list of observations (its own ``act_batch``,
   else one call per observation).
@@ -189,6 +191,26 @@ def act_batch(policy, obs_list) -> np.ndarray:
     return np.stack([np.asarray(policy(obs), dtype=np.float64) for obs in obs_list])
 
 
+class MeanPolicy:
+    """The mean action of several policies (e.g. checkpoints of one training taken at
+    different epochs: a snapshot ensemble), each reset before an episode. ``act_batch``
+    averages the members' batched actions; it is there when every member has one."""
+
+    def __init__(self, members: list):
+        if not members:
+            raise ValueError("MeanPolicy needs at least one member")
+        self.members = list(members)
+        if all(hasattr(m, "act_batch") for m in self.members):
+            self.act_batch = lambda obs_list: np.mean([act_batch(m, obs_list) for m in self.members], axis=0)
+
+    def reset(self) -> None:
+        for member in self.members:
+            member.reset()
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        return np.mean([np.asarray(m(obs), dtype=np.float64) for m in self.members], axis=0)
+
+
 def env_from_checkpoint(ckpt: dict, **overrides):
     """The mv_bench env of a checkpoint's ``env_metadata`` (robosuite.make with the
     recorded kwargs; ``overrides`` replace them, e.g. ``view=``, ``seed=``)."""
@@ -218,5 +240,5 @@ def rollout(policy, env, seed: int | None = None, horizon: int | None = None) ->
     return {"success": success, "steps": steps, "return": total}
 
 
-__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "CheckpointError", "as_policy", "act_batch",
+__all__ = ["Policy", "CallablePolicy", "CheckpointPolicy", "MeanPolicy", "CheckpointError", "as_policy", "act_batch",
            "env_from_checkpoint", "rollout"]
