@@ -40,8 +40,8 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, paths: Paths, resume: bool, cpus: int, gpus: list):
-        self.paths, self.resume, self.cpus = paths, resume, cpus
+    def __init__(self, paths: Paths, resume: bool, cpus: int, gpus: list, storage: str | None = None):
+        self.paths, self.resume, self.cpus, self.storage = paths, resume, cpus, storage
         self.gpus = list(gpus)  # CUDA_VISIBLE_DEVICES entry of each GpuPool index
         self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, cpus))
         self.procs = set()
@@ -51,7 +51,8 @@ class LocalBackend:
         log = self.paths.log(job)
         os.makedirs(os.path.dirname(log), exist_ok=True)
         cmd = [sys.executable, "-m", "mv_bench.benchmark.runner", "--job", json.dumps(job.to_dict()),
-               "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else [])
+               "--paths", json.dumps(self.paths.to_dict())] + (["--resume-job"] if self.resume else []) \
+            + (["--storage", self.storage] if self.storage else [])
         env = dict(os.environ, OMP_NUM_THREADS=str(job.cpus), MKL_NUM_THREADS=str(job.cpus),
                    CUDA_VISIBLE_DEVICES="" if gpu is None else self.gpus[gpu])
         with open(log, "w") as out:
@@ -85,10 +86,17 @@ def _last_line(path: str) -> str:
     return lines[-1][:300] if lines else ""
 
 
-def _ray_job(job_dict: dict, paths_dict: dict, resume: bool) -> dict:
-    """A Ray task: run one job, its output in the job's log file; return its record."""
+def _ray_job(job_dict: dict, paths_dict: dict, resume: bool, storage: str | None = None) -> dict:
+    """A Ray task: run one job, its output in the job's log file; return its record. With
+    a ``storage`` URI the job runs staged in a node-local folder
+    (:func:`mv_bench.benchmark.storage.run_staged`)."""
     paths = Paths(**paths_dict)
     job = Job.from_dict(job_dict)
+    if storage:
+        import mv_bench  # noqa: F401  (registers the tasks in this worker)
+        from mv_bench.benchmark.storage import run_staged
+
+        return run_staged(job, paths.suite, storage, resume=resume, progress=True)
     log = paths.log(job)
     os.makedirs(os.path.dirname(log), exist_ok=True)
     with open(log, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
@@ -103,12 +111,13 @@ class RayBackend:
 
     name = "ray"
 
-    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int, gpus: int | None = None):
+    def __init__(self, paths: Paths, resume: bool, address: str | None, cpus: int, gpus: int | None = None,
+                 storage: str | None = None):
         try:
             import ray
         except ImportError:
             raise RunError("--backend ray needs Ray: pip install -e .[ray]") from None
-        self.ray, self.paths, self.resume = ray, paths, resume
+        self.ray, self.paths, self.resume, self.storage = ray, paths, resume, storage
         self.started = not ray.is_initialized()
         if self.started:
             kwargs = {"address": address} if address else {"num_cpus": cpus, "include_dashboard": False}
@@ -123,7 +132,7 @@ class RayBackend:
 
     def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
         ref = self.remote.options(num_cpus=job.cpus, num_gpus=job.gpus).remote(job.to_dict(), self.paths.to_dict(),
-                                                                                self.resume)
+                                                                                self.resume, self.storage)
         done = concurrent.futures.Future()
 
         def finish(source):

@@ -151,7 +151,9 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
 
 def add_arguments(parser) -> None:
     """The ``mv-bench report`` options (for a parser or a CLI subparser)."""
-    parser.add_argument("--runs", default="results/runs", help="run-records folder (default results/runs)")
+    parser.add_argument("--runs", default="results/runs",
+                        help="run-records folder (default results/runs), or the runs of a storage: "
+                             "s3://BUCKET/PREFIX/results/runs (only the records are fetched)")
     parser.add_argument("--out", default="results", help="output folder, the results folder (default results)")
     parser.add_argument("--suite", default=None, help="report on this suite only (default: every suite)")
     parser.add_argument("--mixed-code", action="store_true",
@@ -162,9 +164,12 @@ def run(args) -> int:
     """Write the report for parsed ``args`` and print the leaderboard markdown; a one-line
     error and exit code 2 on bad input (no records, a file that is not a record, an
     unwritable output folder)."""
+    from mv_bench.benchmark import storage
+
     try:
-        result = write_report(args.runs, args.out, args.suite, args.mixed_code)
-    except (ReportError, RecordError) as err:
+        with storage.records_from(args.runs, args.suite) as runs:  # a storage URI: its records, fetched
+            result = write_report(runs, args.out, args.suite, args.mixed_code)
+    except (ReportError, RecordError, storage.StorageError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:

@@ -57,7 +57,7 @@ import sys
 import time
 
 from mv_bench import provenance
-from mv_bench.benchmark import lock, records
+from mv_bench.benchmark import lock, records, storage
 from mv_bench.benchmark.backends import LocalBackend, RayBackend, RunError
 from mv_bench.benchmark.jobs import Paths, execute, train_progress
 from mv_bench.benchmark.records import KINDS
@@ -95,11 +95,12 @@ def _stale_error(stale: dict, paths: Paths) -> str:
             f"for a new run")
 
 
-def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False) -> tuple:
+def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False, artifact_exists=os.path.exists) -> tuple:
     """(jobs to run, ids of finished jobs, {job id: stale record}) for ``jobs`` given the
     records in ``paths.runs``; see the module docstring for the rules. Stale records
     (:func:`stale_records`) are an error unless ``rerun_stale``, when their jobs run
-    again."""
+    again. ``artifact_exists(path)``: whether a finished job's artifact is still there
+    (with a storage: in the storage, :func:`mv_bench.benchmark.storage.artifact_exists`)."""
     finished = {}
     for job in jobs:
         path = paths.record(job)
@@ -127,7 +128,7 @@ def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False) -> t
             needed.add(job.id)
         elif any(d.id in needed for d in dependants[job.id]):
             artifact = paths.artifact(job)
-            if artifact is not None and not os.path.exists(artifact):
+            if artifact is not None and not artifact_exists(artifact):
                 needed.add(job.id)
     todo = [job for job in jobs if job.id in needed]
     return todo, finished - needed, stale
@@ -336,6 +337,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dry-run", action="store_true", help="print the jobs and what would run, run nothing")
     parser.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--storage", default=None, metavar="URI",
+                        help="s3://BUCKET/PREFIX, gs://..., file:///...: jobs stage their inputs from it and upload "
+                             "their outputs and records to it, so nodes need no shared disk (docs/cluster.md)")
 
 
 def run(args) -> int:
@@ -370,11 +374,18 @@ def _run(args, held: contextlib.ExitStack) -> int:
         jobs = expand(suite)
         if args.rerun_stale and not args.resume:
             raise RunError("--rerun-stale goes with --resume (it re-runs the stale jobs of a run being finished)")
-        todo, finished, stale = plan(jobs, paths, args.resume, args.rerun_stale)
+        store = None
+        if getattr(args, "storage", None) and not args.dry_run:
+            store = storage.prepare_run(args.storage, paths, held, " ".join([PROG.split()[0], *sys.argv[1:]]),
+                                        args.rerun_stale, on_take_over=_took_over)
+        todo, finished, stale = plan(jobs, paths, args.resume, args.rerun_stale,
+                                     **({"artifact_exists": storage.artifact_exists(store, paths)} if store else {}))
+        if store is not None:
+            storage.upload_inputs(store, todo)
         gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
         if args.backend == "local":
             _check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
-    except (SuiteError, RunError, records.RecordError) as err:
+    except (SuiteError, RunError, records.RecordError, storage.StorageError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     counts = count_jobs(jobs)
@@ -396,9 +407,10 @@ def _run(args, held: contextlib.ExitStack) -> int:
         print(f"{PROG}: {len(stale)} stale record{'s' if len(stale) != 1 else ''} moved to {', '.join(moved)}")
     try:
         if args.backend == "local":
-            backend, gpus = LocalBackend(paths, args.resume, cpus, gpu_ids), len(gpu_ids)
+            backend, gpus = LocalBackend(paths, args.resume, cpus, gpu_ids, storage=getattr(args, "storage", None)), len(gpu_ids)
         else:
-            backend = RayBackend(paths, args.resume, args.address, cpus, args.gpus)
+            backend = RayBackend(paths, args.resume, args.address, cpus, args.gpus,
+                                 storage=getattr(args, "storage", None))
             gpus = backend.gpu_count()
             try:
                 _check_gpus(todo, gpus, "the Ray cluster")
@@ -458,11 +470,16 @@ def _job_main(argv=None) -> int:
     parser.add_argument("--job", required=True)
     parser.add_argument("--paths", required=True)
     parser.add_argument("--resume-job", action="store_true")
+    parser.add_argument("--storage", default=None)
     args = parser.parse_args(argv)
     import mv_bench  # noqa: F401
 
     job, paths = Job.from_dict(json.loads(args.job)), Paths(**json.loads(args.paths))
-    record = execute(job, paths, resume=args.resume_job, progress=True)
+    if args.storage:  # staged in a node-local folder; the record is in storage, a copy here
+        record = storage.run_staged(job, paths.suite, args.storage, resume=args.resume_job, progress=True,
+                                    log=paths.log(job))
+    else:
+        record = execute(job, paths, resume=args.resume_job, progress=True)
     records.write_record(paths.record(job), record)
     print(f"{job.id}: record {paths.record(job)}")
     return 0
