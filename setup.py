@@ -40,7 +40,8 @@ setup(
     license_files=["NOTICE", "mv_bench/training/assets/LICENSE-manipulator-learning.txt"],
     install_requires=PINNED + EXPORT + ["gymnasium", "h5py", "imageio", "matplotlib", "numba", "tqdm"],
     extras_require={
-        "test": ["pytest"],
+        # moto's S3 server stands in for a storage in tests/test_storage*.py
+        "test": ["pytest", "moto[server]==5.2.7"],
         "ray": RAY,
     },
     entry_points={"console_scripts": ["mv-bench=mv_bench.cli:main"]},

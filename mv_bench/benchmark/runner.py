@@ -2,7 +2,7 @@
 
     mv-bench run --suite configs/suites/quick.json [--resume [--rerun-stale]] [--set KEY=VALUE] [--backend local|ray]
                  [--address ADDR] [--cpus N] [--gpus N] [--results results] [--work data/suites/<suite>]
-                 [--dry-run] [--no-report]
+                 [--storage URI] [--dry-run] [--no-report]
 
 Jobs run as soon as the jobs they depend on have finished, as many at once as their
 ``cpus`` fit in the machine's cores (``--cpus``, default all) and their ``gpus`` in its
@@ -21,6 +21,9 @@ a GPU); the other jobs run on the CPU:
   Ray instance is started. On a cluster, ``--work`` must be a folder every node sees
   (datasets and checkpoints pass between jobs through it) and mv_bench must be installed
   on every node.
+* ``--storage URI`` (either backend): jobs pass datasets, checkpoints and records through
+  a storage (``s3://``, ``gs://``, ``file://``) instead of ``--work``, each staged in a
+  node-local folder (:mod:`mv_bench.benchmark.storage`, docs/cluster.md).
 
 A job whose record exists (same config hash) is finished and is never redone: ``--resume``
 continues a run that was stopped at any point (a half-collected dataset continues from

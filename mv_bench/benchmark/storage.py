@@ -148,9 +148,24 @@ class Storage:
         except Exception as err:  # noqa: BLE001  (pyarrow's OSError / ArrowException)
             raise StorageError(f"storage {self.public}: cannot {what} ({_one_line(err)})") from None
 
+    def _credentials_hint(self) -> str:
+        """For S3 with no credentials in sight (environment, profile, config files): what
+        to set."""
+        if self.scheme != "s3" or any(os.environ.get(k) for k in (
+                "AWS_ACCESS_KEY_ID", "AWS_PROFILE", "AWS_WEB_IDENTITY_TOKEN_FILE", "AWS_CONTAINER_CREDENTIALS_FULL_URI",
+                "AWS_CONTAINER_CREDENTIALS_RELATIVE_URI")) or os.path.exists(os.path.expanduser("~/.aws/credentials")):
+            return ""
+        return "; no S3 credentials found: set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, or give the node a role"
+
     def check(self, create: bool = True) -> None:
         """Reach the store (look up its bucket and list the root); a local folder is made
         where ``create``."""
+        try:
+            self._check(create)
+        except StorageError as err:
+            raise StorageError(f"{err}{self._credentials_hint()}") from None
+
+    def _check(self, create: bool) -> None:
         import pyarrow.fs as pafs
 
         with self._errors("reach it"):
