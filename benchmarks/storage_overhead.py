@@ -48,7 +48,7 @@ def moto_server():
         port = s.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-m", "moto.server", "-p", str(port)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
+    deadline = time.time() + 300
     while True:
         try:
             socket.create_connection(("127.0.0.1", port), timeout=1).close()

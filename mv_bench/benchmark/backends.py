@@ -132,7 +132,8 @@ class RayBackend:
 
     def submit(self, job: Job, gpu=None) -> concurrent.futures.Future:
         ref = self.remote.options(num_cpus=job.cpus, num_gpus=job.gpus).remote(job.to_dict(), self.paths.to_dict(),
-                                                                                self.resume, self.storage)
+                                                                                self.resume,
+                                                                                getattr(self, "storage", None))
         done = concurrent.futures.Future()
 
         def finish(source):
