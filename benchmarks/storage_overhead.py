@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     import mv_bench  # noqa: F401
-    from mv_bench.harness import records, storage
+    from mv_bench.harness import records, staging, storage
     from mv_bench.harness.backends import LocalBackend
     from mv_bench.harness.jobs import Paths, execute
     from mv_bench.harness.suite import expand, load_suite
@@ -115,9 +115,9 @@ def main(argv=None) -> int:
             collect_s = time.perf_counter() - start
             store = storage.open_storage(uri)
             start = time.perf_counter()
-            size = store.put_file(dataset, storage.artifact_key(collect, local))
+            size = store.put_file(dataset, staging.artifact_key(collect, local))
             upload_s = time.perf_counter() - start
-            storage.upload_inputs(store, [train])
+            staging.upload_inputs(store, [train])
             print(f"storage_overhead: training ({args.epochs} epochs) on the local backend, then staged", flush=True)
             local_s = run_job(LocalBackend(local, False, 1, []), train)
             staged_s = run_job(LocalBackend(staged, False, 1, [], storage=uri), train)

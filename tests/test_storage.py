@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from mv_bench.harness import records, storage
+from mv_bench.harness import records, staging, storage
 from mv_bench.harness.jobs import Paths
 from mv_bench.harness.runner import RunError, plan
 from mv_bench.harness.suite import expand, load_suite
@@ -101,9 +101,9 @@ def test_a_record_is_visible_only_after_its_artifacts_and_holds_no_credentials(s
 
     collect, train = _suite(tmp_path)[:2]
     store = storage.open_storage(store_uri)
-    dataset_key = storage.artifact_key(collect, Paths("t", "/w", "/r"))
+    dataset_key = staging.artifact_key(collect, Paths("t", "/w", "/r"))
     store.write_bytes(dataset_key, b"hdf5" * 100)
-    storage.upload_inputs(store, [train])
+    staging.upload_inputs(store, [train])
     monkeypatch.setattr(jobs_module, "execute", fake_execute)
     seen = []  # (key written, keys in storage at that moment)
     put = storage.Storage._put
@@ -114,11 +114,11 @@ def test_a_record_is_visible_only_after_its_artifacts_and_holds_no_credentials(s
 
     monkeypatch.setattr(storage.Storage, "_put", watched)
     monkeypatch.setenv("MV_BENCH_LOCAL_WORK", str(tmp_path / "node"))
-    record = storage.run_staged(train, "t", store_uri)
-    record_key = storage.record_key("t", train.id)
+    record = staging.run_staged(train, "t", store_uri)
+    record_key = staging.record_key("t", train.id)
     assert seen[-1][0] == record_key  # uploaded last
     artifacts = {k for k, _ in seen[:-1]}
-    checkpoint_key = storage.artifact_key(train, Paths("t", "/w", "/r"))
+    checkpoint_key = staging.artifact_key(train, Paths("t", "/w", "/r"))
     assert checkpoint_key in artifacts and f"results/{record['policy_file']}" in artifacts
     assert any(k.startswith("work/logs/") for k in artifacts)
     for key, present in seen[:-1]:
@@ -140,22 +140,22 @@ def test_resume_reads_the_records_and_artifacts_in_storage(store_uri, tmp_path):
     paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
     for job in (collect, train):
         record = records.make_record(job.kind, "t", job.id, job.task, job.config_hash, 1.0)
-        store.write_bytes(storage.record_key("t", job.id), json.dumps(record).encode())
-    assert storage.mirror_records(store, paths) == 2
-    exists = storage.artifact_exists(store, paths)
+        store.write_bytes(staging.record_key("t", job.id), json.dumps(record).encode())
+    assert staging.mirror_records(store, paths) == 2
+    exists = staging.artifact_exists(store, paths)
     todo, finished, _ = plan(jobs, paths, resume=True, artifact_exists=exists)
     assert [j.id for j in todo] == [j.id for j in jobs]  # no artifact in storage: all run again
     with pytest.raises(RunError, match="pass --resume"):
         plan(jobs, paths, resume=False, artifact_exists=exists)
     for job in (collect, train):
-        store.write_bytes(storage.artifact_key(job, paths), b"x")
+        store.write_bytes(staging.artifact_key(job, paths), b"x")
     todo, finished, _ = plan(jobs, paths, resume=True, artifact_exists=exists)
     assert [j.id for j in todo] == [j.id for j in jobs[2:]] and finished == {collect.id, train.id}
     # a local record the storage lacks is refused, not deleted
     extra = records.record_path(paths.runs, "t", "eval/extra")
     records.write_record(extra, records.make_record("eval", "t", "eval/extra", "door", "h", 1.0))
     with pytest.raises(storage.StorageError, match="lacks"):
-        storage.mirror_records(store, paths)
+        staging.mirror_records(store, paths)
     assert os.path.exists(extra)
 
 
@@ -164,30 +164,30 @@ def test_records_from_a_storage_fetch_only_records(store_uri, tmp_path):
     store.write_bytes("results/runs/t/eval/a.json", b"{}")
     store.write_bytes("results/policies/t/p.pth", b"w")
     store.write_bytes("work/data/door_multiview.hdf5", b"d")
-    with storage.records_from(store.url("results/runs")) as runs:
+    with staging.records_from(store.url("results/runs")) as runs:
         got = [os.path.relpath(os.path.join(d, n), runs) for d, _, names in os.walk(runs) for n in names]
     assert got == [os.path.join("t", "eval", "a.json")] and not os.path.exists(runs)
 
 
 def test_one_run_per_storage(store_uri, tmp_path):
     store = storage.open_storage(store_uri)
-    with storage.hold(store, "mv-bench run first"):
+    with staging.hold(store, "mv-bench run first"):
         with pytest.raises(Exception) as err:
-            with storage.hold(storage.open_storage(store_uri), "mv-bench run second"):
+            with staging.hold(storage.open_storage(store_uri), "mv-bench run second"):
                 pass
         assert "in use by another mv-bench run" in str(err.value) and "\n" not in str(err.value)
         if store.scheme == "s3":
-            assert "advisory" in str(err.value) and SECRET not in store.read_bytes(storage.LOCK_KEY).decode()
-    with storage.hold(store, "mv-bench run third"):  # released at the end of the first
+            assert "advisory" in str(err.value) and SECRET not in store.read_bytes(staging.LOCK_KEY).decode()
+    with staging.hold(store, "mv-bench run third"):  # released at the end of the first
         pass
     if store.scheme == "s3":  # a lock left by a dead run of this host is taken over
         dead = subprocess.Popen(["true"])
         dead.wait()
-        store.write_bytes(storage.LOCK_KEY, json.dumps({"pid": dead.pid, "host": socket.gethostname()}).encode())
+        store.write_bytes(staging.LOCK_KEY, json.dumps({"pid": dead.pid, "host": socket.gethostname()}).encode())
         taken = []
-        with storage.hold(store, "mv-bench run fourth", on_take_over=lambda uri, holder: taken.append(holder)):
+        with staging.hold(store, "mv-bench run fourth", on_take_over=lambda uri, holder: taken.append(holder)):
             pass
-        assert taken and not store.exists(storage.LOCK_KEY)
+        assert taken and not store.exists(staging.LOCK_KEY)
 
 
 def _run(*args, env=None):

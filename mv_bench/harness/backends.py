@@ -89,12 +89,12 @@ def _last_line(path: str) -> str:
 def _ray_job(job_dict: dict, paths_dict: dict, resume: bool, storage: str | None = None) -> dict:
     """A Ray task: run one job, its output in the job's log file; return its record. With
     a ``storage`` URI the job runs staged in a node-local folder
-    (:func:`mv_bench.harness.storage.run_staged`)."""
+    (:func:`mv_bench.harness.staging.run_staged`)."""
     paths = Paths(**paths_dict)
     job = Job.from_dict(job_dict)
     if storage:
         import mv_bench  # noqa: F401  (registers the tasks in this worker)
-        from mv_bench.harness.storage import run_staged
+        from mv_bench.harness.staging import run_staged
 
         return run_staged(job, paths.suite, storage, resume=resume, progress=True)
     log = paths.log(job)

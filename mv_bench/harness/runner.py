@@ -23,7 +23,7 @@ a GPU); the other jobs run on the CPU:
   on every node.
 * ``--storage URI`` (either backend): jobs pass datasets, checkpoints and records through
   a storage (``s3://``, ``gs://``, ``file://``) instead of ``--work``, each staged in a
-  node-local folder (:mod:`mv_bench.harness.storage`, docs/cluster.md).
+  node-local folder (:mod:`mv_bench.harness.staging`, docs/cluster.md).
 
 A job whose record exists (same config hash) is finished and is never redone: ``--resume``
 continues a run that was stopped at any point (a half-collected dataset continues from
@@ -62,7 +62,7 @@ import sys
 import time
 
 from mv_bench import provenance
-from mv_bench.harness import lock, records, storage
+from mv_bench.harness import lock, records, staging, storage
 from mv_bench.harness.backends import LocalBackend, RayBackend, RunError
 from mv_bench.harness.jobs import Paths, execute, prepare_process, train_progress
 from mv_bench.harness.records import KINDS
@@ -105,7 +105,7 @@ def plan(jobs: list, paths: Paths, resume: bool, rerun_stale: bool = False, arti
     records in ``paths.runs``; see the module docstring for the rules. Stale records
     (:func:`stale_records`) are an error unless ``rerun_stale``, when their jobs run
     again. ``artifact_exists(path)``: whether a finished job's artifact is still there
-    (with a storage: in the storage, :func:`mv_bench.harness.storage.artifact_exists`)."""
+    (with a storage: in the storage, :func:`mv_bench.harness.staging.artifact_exists`)."""
     finished = {}
     for job in jobs:
         path = paths.record(job)
@@ -385,12 +385,12 @@ def _run(args, held: contextlib.ExitStack, write_report) -> int:
             raise RunError("--rerun-stale goes with --resume (it re-runs the stale jobs of a run being finished)")
         store = None
         if getattr(args, "storage", None) and not args.dry_run:
-            store = storage.prepare_run(args.storage, paths, held, " ".join([PROG.split()[0], *sys.argv[1:]]),
+            store = staging.prepare_run(args.storage, paths, held, " ".join([PROG.split()[0], *sys.argv[1:]]),
                                         args.rerun_stale, on_take_over=_took_over)
         todo, finished, stale = plan(jobs, paths, args.resume, args.rerun_stale,
-                                     **({"artifact_exists": storage.artifact_exists(store, paths)} if store else {}))
+                                     **({"artifact_exists": staging.artifact_exists(store, paths)} if store else {}))
         if store is not None:
-            storage.upload_inputs(store, todo)
+            staging.upload_inputs(store, todo)
         gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
         if args.backend == "local":
             _check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
@@ -482,7 +482,7 @@ def _job_main(argv=None) -> int:
     job, paths = Job.from_dict(json.loads(args.job)), Paths(**json.loads(args.paths))
     prepare_process(job)
     if args.storage:  # staged in a node-local folder; the record is in storage, a copy here
-        record = storage.run_staged(job, paths.suite, args.storage, resume=args.resume_job, progress=True,
+        record = staging.run_staged(job, paths.suite, args.storage, resume=args.resume_job, progress=True,
                                     log=paths.log(job))
     else:
         record = execute(job, paths, resume=args.resume_job, progress=True)

@@ -164,10 +164,10 @@ def run(args) -> int:
     """Write the report for parsed ``args`` and print the leaderboard markdown; a one-line
     error and exit code 2 on bad input (no records, a file that is not a record, an
     unwritable output folder)."""
-    from mv_bench.harness import storage
+    from mv_bench.harness import staging, storage
 
     try:
-        with storage.records_from(args.runs, args.suite) as runs:  # a storage URI: its records, fetched
+        with staging.records_from(args.runs, args.suite) as runs:  # a storage URI: its records, fetched
             result = write_report(runs, args.out, args.suite, args.mixed_code)
     except (ReportError, RecordError, storage.StorageError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
