@@ -2,9 +2,11 @@
 them. Every case asserts the exit code, the one-line message (never a traceback) and what
 is left on disk; docs/faults.md ("What survives what") lists the same cases. The short
 forms run by default; ``slow`` runs more offsets, more flips and later kill points."""
+import glob
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
+from checkpoint_helpers import flat_tensors
 from demo_helpers import write_reach_dataset
 from mv_bench.data import dataset as D
 from mv_bench.data.dataset import DatasetError, DatasetWriter, episode_digests
@@ -302,6 +305,160 @@ def test_a_training_killed_after_an_epoch_resumes_to_the_uninterrupted_weights(s
         for name, tensor in (ma[key].items() if isinstance(ma[key], dict) else [(key, ma[key])]):
             other = mb[key][name] if isinstance(mb[key], dict) else mb[key]
             assert torch.equal(tensor, other), name
+
+
+def _kill_after(cmd: list, seconds: float) -> bool:
+    """Run ``cmd`` (mv-bench arguments) in its own process group and SIGKILL the group
+    ``seconds`` after the start; True if it was killed, False if it had ended by then."""
+    proc = subprocess.Popen([sys.executable, "-m", "mv_bench.cli", *cmd], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        proc.wait(timeout=seconds)
+        return False
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return True
+
+
+def _timed(*args) -> float:
+    """Seconds that ``mv-bench ARGS`` takes from start to exit (it must succeed)."""
+    start = time.perf_counter()
+    proc = mv_bench(*args)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return time.perf_counter() - start
+
+
+def kill_times(duration: float, n: int, seed: int) -> list:
+    """``n`` seeded times in (0.05, 1.0) x ``duration`` at which a command is killed:
+    during start-up, during the work, during the final writes."""
+    rng = random.Random(seed)
+    return sorted(duration * rng.uniform(0.05, 1.0) for _ in range(n))
+
+
+KILLS = [pytest.param(1, id="short"), pytest.param(6, marks=pytest.mark.slow, id="long")]
+
+
+@pytest.mark.parametrize("n", KILLS)
+def test_a_collection_killed_at_random_times_leaves_nothing_or_the_whole_dataset_and_resumes_to_it(tmp_path, n):
+    args = ["collect", "--task", "door", "--view", "fixed", "--episodes", "3", "--seed", "5", "--workers", "1",
+            "--dart-sigma", "0.1"]
+    whole = str(tmp_path / "whole.hdf5")
+    duration = _timed(*args, "--out", whole)
+    expected = episode_digests(whole)
+    for i, at in enumerate(kill_times(duration, n, seed=11)):
+        out = str(tmp_path / f"killed{i}.hdf5")
+        _kill_after([*args, "--out", out], at)
+        if os.path.exists(out):  # nothing at the output path, or the whole dataset
+            assert episode_digests(out) == expected, at
+        resumed = mv_bench(*args, "--out", out, "--resume")
+        assert resumed.returncode == 0, (at, resumed.stderr[-2000:])
+        assert episode_digests(out) == expected, at
+        assert not os.path.exists(out + ".parts"), at
+
+
+@pytest.mark.parametrize("n", KILLS)
+def test_a_training_killed_at_random_times_resumes_to_the_uninterrupted_weights(small, tmp_path, n):
+    config = tmp_path / "quick3.json"
+    spec = json.load(open(QUICK))
+    spec["train"]["num_epochs"] = 3
+    config.write_text(json.dumps(spec))
+    args = ["train", "--config", str(config), "--dataset", small["dataset"], "--ensemble", "2", "--seed", "1",
+            "--demos", "6", "--device", "cpu"]
+    duration = _timed(*args, "--output", str(tmp_path / "whole"))
+    expected = load_model(tmp_path / "whole" / "model_best.pth")
+    for i, at in enumerate(kill_times(duration, n, seed=12)):
+        out = tmp_path / f"killed{i}"
+        killed = _kill_after([*args, "--output", str(out)], at)
+        if killed and (out / "model_best.pth").exists():  # only once the run is complete
+            assert (out / "summary.json").exists() or (out / "resume.pth").exists(), at
+        resumed = mv_bench(*args, "--output", str(out), "--resume")
+        assert resumed.returncode == 0, (at, resumed.stderr[-2000:])
+        assert_same_weights(load_model(out / "model_best.pth"), expected, at)
+        assert not (out / "resume.pth").exists() and not [p for p in os.listdir(out) if p.endswith(".tmp")], at
+
+
+def load_model(path) -> dict:
+    """The ``model`` dict of a checkpoint."""
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False)["model"]
+
+
+def assert_same_weights(a: dict, b: dict, where) -> None:
+    """Two robomimic ``model`` dicts hold bit-equal tensors under the same names."""
+    import torch
+
+    fa, fb = flat_tensors(a), flat_tensors(b)
+    assert fa and fa.keys() == fb.keys(), where
+    assert all(torch.equal(fa[k], fb[k]) for k in fa), where
+
+
+SMOKE_ONE_VIEW = ["--suite", SMOKE, "--set", 'views=["multiview"]', "--set", "ood=null", "--quiet", "--no-report",
+                  "--cpus", "1"]
+
+
+def suite_outcomes(results) -> dict:
+    """{job id: what its record says the job produced} of a results folder: per-demo
+    digests, every episode's success, steps and base yaw (not the policy file's SHA-256:
+    a checkpoint names the folders it was trained in)."""
+    found = {}
+    for path in sorted(glob.glob(os.path.join(str(results), "runs", "**", "*.json"), recursive=True)):
+        with open(path) as f:
+            r = json.load(f)
+        found[r["job"]] = (r.get("episode_digests"), r.get("episode_success"), r.get("episode_steps"),
+                           r.get("episode_base_yaw"))
+    return found
+
+
+@pytest.mark.parametrize("n", [pytest.param(1, id="short"), pytest.param(4, marks=pytest.mark.slow, id="long")])
+def test_a_suite_run_killed_at_random_times_resumes_to_the_uninterrupted_outcomes(tmp_path, n):
+    base = ["run", *SMOKE_ONE_VIEW, "--set", "eval.videos=false"]
+
+    def run_args(name):
+        return [*base, "--results", str(tmp_path / name / "results"), "--work", str(tmp_path / name / "work")]
+
+    def outcomes(name):
+        return suite_outcomes(tmp_path / name / "results")
+
+    duration = _timed(*run_args("whole"))
+    expected = outcomes("whole")
+    assert len(expected) == 3
+    for i, at in enumerate(kill_times(duration, n, seed=13)):
+        name = f"killed{i}"
+        _kill_after(run_args(name), at)
+        resumed = mv_bench(*run_args(name), "--resume")
+        assert resumed.returncode == 0, (at, resumed.stderr[-2000:])
+        assert outcomes(name) == expected, at
+
+
+def test_a_suite_whose_results_disk_fills_during_the_evaluation_keeps_its_records_and_resumes(small_disk, tmp_path):
+    disk, resize = small_disk
+    resize(64)
+    results, work = disk / "results", tmp_path / "work"
+    args = ["run", *SMOKE_ONE_VIEW, "--results", str(results), "--work", str(work)]
+    assert mv_bench(*args).returncode == 0
+    expected = suite_outcomes(results)
+    evals = glob.glob(os.path.join(results, "runs", "**", "eval", "**", "*.json"), recursive=True)
+    assert len(evals) == 1
+    os.remove(evals[0])
+    shutil.rmtree(results / "videos")
+    before = {p: open(p, "rb").read() for p in glob.glob(os.path.join(results, "**", "*"), recursive=True)
+              if os.path.isfile(p)}
+    ballast = disk / "ballast"
+    free = os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize
+    ballast.write_bytes(b"\0" * (free - 16 * 1024))  # 16 KB left: not room for the evaluation's videos
+    full = mv_bench(*args, "--resume")
+    assert full.returncode != 0 and "Traceback" not in full.stderr + full.stdout, full.stderr[-2000:]
+    assert "No space left on device" in full.stderr and "eval/" in full.stderr, full.stderr[-2000:]
+    after = {p: open(p, "rb").read() for p in before}
+    assert after == before  # the records, the policy and the lock's folder are as they were
+    assert not glob.glob(os.path.join(results, "runs", "**", "eval", "**", "*.json"), recursive=True)
+    assert not [p for p in glob.glob(os.path.join(results, "**", "*.tmp"), recursive=True)]
+    ballast.unlink()
+    resumed = mv_bench(*args, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert suite_outcomes(results) == expected
 
 
 # --------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ import torch
 from robomimic.models.obs_nets import obs_encoder_factory  # conftest adapted robomimic: the wrapped one
 from torch.func import vmap
 
+from checkpoint_helpers import flat_tensors
 from demo_helpers import write_reach_dataset
 from mv_bench.training import encoder as E
 from mv_bench.training.checkpoint import load_checkpoint
@@ -418,17 +419,6 @@ def test_keep_best_off_trains_every_epoch_and_ends_with_the_last_weights():
 # --------------------------------------------------------------------------------------
 # mv-bench train, checkpoints, rollouts
 # --------------------------------------------------------------------------------------
-def flat_tensors(tree, prefix=""):
-    """{dotted key: tensor} of a nested dict of tensors."""
-    out = {}
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            out.update(flat_tensors(v, f"{prefix}{k}."))
-        elif isinstance(v, torch.Tensor):
-            out[prefix + k] = v
-    return out
-
-
 def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_dataset, tmp_path, capsys):
     with open(QUICK) as f:
         spec = json.load(f)

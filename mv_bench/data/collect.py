@@ -10,13 +10,15 @@ counted and reported, never written.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import shutil
 import time
 from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
-from mv_bench.data.dataset import DEMO_COUNTS, DatasetWriter, env_meta
+from mv_bench.data.dataset import DEMO_COUNTS, DatasetError, DatasetWriter, env_meta, finished_collection
 
 _WORKER = {}
 
@@ -66,18 +68,29 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
     """Collect ``episodes`` successful expert demos of ``task`` in ``view`` into ``out``.
 
     Raises ``RuntimeError`` if more than ``max_attempts_factor * episodes`` attempts are
-    needed (a broken expert), leaving the parts resumable."""
+    needed (a broken expert), leaving the parts resumable. With ``resume``, a finished
+    dataset of the same settings at ``out`` is kept as it is and reported (a collection
+    killed after its dataset was written); one of other settings is a DatasetError."""
     import mv_bench  # noqa: F401
     from mv_bench.experts import expert_class
     from mv_bench.tasks import make_env
 
     expert_class(task)  # NoExpertError before anything is written
     env_kwargs = dict(env_kwargs or {})
+    attrs = {"task": task, "view": view, "dart_sigma": getattr(noise, "sigma", 0.0)}
     probe = make_env(task, view=view, **env_kwargs)
     try:
-        writer = DatasetWriter(out, env_meta(probe), resume=resume)
+        meta = env_meta(probe)
     finally:
         probe.close()
+    if resume and os.path.exists(out):
+        finished = finished_collection(out, meta, seed, counts, attrs)
+        if finished is None or finished["demos"] != episodes:
+            raise DatasetError(f"{out} exists and holds another collection; choose another path or remove it")
+        shutil.rmtree(out + ".parts", ignore_errors=True)  # killed between the merge and the parts' removal
+        return CollectReport(demos=finished["demos"], attempts=finished["demos"] + finished["failures"],
+                             failures=finished["failures"], steps=finished["steps"], seconds=0.0)
+    writer = DatasetWriter(out, meta, resume=resume)
     done = writer.done_attempts()
     next_attempt = done[-1] + 1 if done else 0
     have = len(done)
@@ -117,7 +130,6 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
             pool.join()
         else:
             _WORKER.pop("env").close()
-    n = writer.finalize(seed, counts=counts, extra_attrs={"task": task, "view": view, "failures": failures,
-                                                         "dart_sigma": getattr(noise, "sigma", 0.0)})
+    n = writer.finalize(seed, counts=counts, extra_attrs={**attrs, "failures": failures})
     return CollectReport(demos=n, attempts=have + failures, failures=failures, steps=steps,
                          seconds=time.perf_counter() - start)

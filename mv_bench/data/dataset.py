@@ -219,6 +219,25 @@ class DatasetWriter:
         return len(names)
 
 
+def finished_collection(out: str, meta: dict, seed: int, counts, attrs: dict) -> dict | None:
+    """What the dataset at ``out`` holds ({"demos", "steps", "failures"}) if it is the one
+    :meth:`DatasetWriter.finalize` writes for these settings: ``meta`` (``env_meta``; the
+    camera aside), the seed and filter-key ``counts``, and each of ``attrs`` among its
+    ``mv_bench`` attributes (task, view, DART sigma); None if it is not, or cannot be read."""
+    try:
+        with h5py.File(out, "r") as f:
+            data = f["data"]
+            names = sorted((k for k in data.keys() if k.startswith("demo_")), key=lambda k: int(k[5:]))
+            written = json.loads(data.attrs["mv_bench"])
+            same = (json.loads(data.attrs["env_args"]) == _jsonable({k: v for k, v in meta.items() if k != "camera"})
+                    and written.get("seed") == seed and all(written.get(k) == v for k, v in attrs.items())
+                    and sorted(f["mask"].keys()) == sorted(filter_keys(names, list(counts) + [len(names)], seed)))
+            return {"demos": len(names), "steps": int(data.attrs["total"]),
+                    "failures": int(written.get("failures", 0))} if same else None
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def _free_bytes(folder: str) -> int:
     stat = os.statvfs(folder)
     return stat.f_bavail * stat.f_frsize
