@@ -220,7 +220,7 @@ def test_a_source_change_makes_every_record_stale_and_resume_refuses(smoke_run, 
     # the same package with one comment more, imported instead of the checkout's
     code = tmp_path / "code"
     shutil.copytree(os.path.join(ROOT, "mv_bench"), code / "mv_bench", ignore=shutil.ignore_patterns("__pycache__"))
-    with open(code / "mv_bench" / "benchmark" / "suite.py", "a") as f:
+    with open(code / "mv_bench" / "harness" / "suite.py", "a") as f:
         f.write("\n# a change that makes no difference but to the source's hash\n")
     out = subprocess.run([sys.executable, "-m", "mv_bench.cli", "run", "--suite", SMOKE, "--results", results,
                           "--work", work, "--quiet", "--resume"], capture_output=True, text=True, timeout=300,
