@@ -275,8 +275,6 @@ def test_a_collection_killed_at_a_demo_resumes_to_the_uninterrupted_dataset(tmp_
 
 @pytest.mark.parametrize("kill_after", [pytest.param(1, id="short"), pytest.param(3, marks=pytest.mark.slow, id="long")])
 def test_a_training_killed_after_an_epoch_resumes_to_the_uninterrupted_weights(small, tmp_path, kill_after):
-    import torch
-
     config = tmp_path / "quick4.json"
     spec = json.load(open(QUICK))
     spec["train"]["num_epochs"] = kill_after + 2
@@ -296,15 +294,7 @@ def test_a_training_killed_after_an_epoch_resumes_to_the_uninterrupted_weights(s
     assert mv_bench(*args, "--output", str(out), "--resume").returncode == 0
     whole = tmp_path / "whole"
     assert mv_bench(*args, "--output", str(whole)).returncode == 0
-    a = torch.load(out / "model_best.pth", map_location="cpu", weights_only=False)["model"]
-    b = torch.load(whole / "model_best.pth", map_location="cpu", weights_only=False)["model"]
-    flat = lambda m: {k: v for k, v in m["nets"].items()} if "nets" in m else m  # noqa: E731
-    ma, mb = flat(a), flat(b)
-    assert ma.keys() == mb.keys()
-    for key in ma:
-        for name, tensor in (ma[key].items() if isinstance(ma[key], dict) else [(key, ma[key])]):
-            other = mb[key][name] if isinstance(mb[key], dict) else mb[key]
-            assert torch.equal(tensor, other), name
+    assert_same_weights(load_model(out / "model_best.pth"), load_model(whole / "model_best.pth"), kill_after)
 
 
 def _kill_after(cmd: list, seconds: float) -> bool:
