@@ -28,11 +28,11 @@ def run_handle_expert(env, expert_cls, joint_key, mode="grasp", expert_seed=0):
 def check_task_specifics(env, env_cls, joint_key):
     """What a fresh cabinet task ``env``'s spaces hold beyond every task's
     (tests/test_tasks_common.py checks that they are the same in both views): 7-dim
-    actions, 120 steps, the handle's pose and the front's joint among the privileged
+    actions, 180 steps (demos: 120), the handle's pose and the front's joint among the privileged
     observations."""
     assert isinstance(env, env_cls)
     obs = env.reset()
-    assert env.action_dim == 7 and env.horizon == 120
+    assert env.action_dim == 7 and env.demo_horizon == 120 and env.horizon == 180
     for key in ("handle_pos", "handle_quat", joint_key, "base_pose"):
         assert key in obs
 

@@ -22,8 +22,11 @@ SUITES = os.path.join(ROOT, "configs", "suites")
 
 
 def suite_file(tmp_path, **fields):
-    spec = {"name": "t", "train": {"config": os.path.join(ROOT, "configs", "bc_quick.json")}}
-    spec.update(fields)
+    """A suite of bc_quick (best-validation weights, so no snapshot ensemble) with ``fields``
+    (``train``'s keys merged into that)."""
+    train = {"config": os.path.join(ROOT, "configs", "bc_quick.json"), "snapshot_ensemble": None,
+             **fields.pop("train", {})}
+    spec = {"name": "t", "train": train, **fields}
     path = tmp_path / "suite.json"
     path.write_text(json.dumps(spec))
     return str(path)
@@ -80,6 +83,13 @@ def test_config_hash_follows_what_determines_a_result(tmp_path):
             == base, resources
 
 
+def test_a_suite_without_training_settings_trains_snapshot_ensembles_of_the_benchmark_config():
+    suite = load_suite(os.path.join(ROOT, "configs", "ladder", "defaults_200demos.json"))
+    train = [j for j in expand(suite) if j.kind == "train"]
+    assert train and all(j.params["snapshot_ensemble"] == [30, 40, 50] and j.params["ensemble"] == 1
+                         and j.params["config"] == os.path.join(ROOT, "configs", "bc_benchmark.json") for j in train)
+
+
 @pytest.mark.parametrize("fields, message", [
     ({"bogus": 1}, "suite key 'bogus' does not exist"),
     ({"eval": {"episode": 3}}, "suite key 'eval.episode' does not exist"),
@@ -90,6 +100,9 @@ def test_config_hash_follows_what_determines_a_result(tmp_path):
     ({"ood": {"demos": 7}}, "ood.demos (7) must be one of demo_counts"),
     ({"ood": {"demos": 200, "yaw_ranges": [[0.2, 0.1]]}}, "lo <= hi"),
     ({"train": {"config": "nope.json"}}, "does not exist"),
+    ({"train": {"snapshot_ensemble": [3, 5]}}, "needs experiment.save.on_best_validation false"),
+    ({"train": {"config": os.path.join(ROOT, "configs", "bc_benchmark.json"), "snapshot_ensemble": [30, 40, 50],
+                "overrides": {"train": {"num_epochs": 40}}}}, "epoch 50 is after the run's last"),
 ])
 def test_bad_suites_are_one_line_errors(tmp_path, fields, message):
     with pytest.raises(SuiteError, match=None) as err:
@@ -468,8 +481,7 @@ def test_train_progress_counts_the_finished_epochs_in_the_jobs_log(tmp_path):
     from mv_bench.harness.jobs import train_progress
 
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"],
-                                        train={"config": os.path.join(ROOT, "configs", "bc_quick.json"),
-                                               "overrides": {"train": {"num_epochs": 7}}})))
+                                        train={"overrides": {"train": {"num_epochs": 7}}})))
     train = [j for j in jobs if j.kind == "train"][0]
     paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
     assert train_progress(train, paths) == (0, 7)  # not started
@@ -525,8 +537,7 @@ def test_the_train_bar_moves_per_epoch(tmp_path, monkeypatch):
 
     monkeypatch.setattr(tqdm, "tqdm", Bar)
     jobs = expand(load_suite(suite_file(tmp_path, demo_counts=[10], views=["multiview"], seeds=[1, 2],
-                                        train={"config": os.path.join(ROOT, "configs", "bc_quick.json"),
-                                               "overrides": {"train": {"num_epochs": 6}}})))
+                                        train={"overrides": {"train": {"num_epochs": 6}}})))
     paths = Paths(suite="t", work=str(tmp_path / "work"), results=str(tmp_path / "results"))
     outcome = schedule(jobs, set(), EpochBackend(paths, epochs=4), cpus=1, progress=True,
                        epochs=lambda job: train_progress(job, paths), poll_s=0.02)

@@ -12,7 +12,7 @@ import pytest
 
 import mv_bench  # noqa: F401
 from mv_bench.data.collect import attempt_seeds, collect
-from mv_bench.data.dataset import DatasetError, DatasetWriter, env_meta, filter_keys
+from mv_bench.data.dataset import DatasetError, DatasetWriter, env_meta, episode_digests, filter_keys
 from mv_bench.data.teleop import ScriptedDevice, record_teleop
 from mv_bench.data.validate import _replay, validate
 from mv_bench.experts import DARTNoise, make_expert, run_episode
@@ -124,6 +124,26 @@ def test_filter_keys_are_nested_and_split_by_demo():
         assert set(keys[f"{small}_demos"]) < set(keys[f"{large}_demos"])
     assert len(keys["50_demos_train"]) == 40 and len(keys["50_demos_valid"]) == 10
     assert keys != filter_keys(names, range(25, 201, 25), seed=1)
+
+
+REFERENCE_COLLECTION = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results",
+                                    "reference", "ladder_defaults", "runs", "defaults_200demos", "collect")
+
+
+def test_demos_are_collected_within_the_demo_horizon_and_equal_the_reference_collections(tmp_path):
+    # policies play for longer than the experts plan for; the demos are the ones the
+    # reference collection (made when both horizons were the demo horizon) recorded
+    env = make_env("lift", view="fixed", seed=0)
+    assert (env.demo_horizon, env.horizon) == (60, 90)
+    env.close()
+    out = str(tmp_path / "lift_fixed.hdf5")
+    collect("lift", "fixed", 3, out, seed=0, noise=DARTNoise(0.1), counts=(3,), progress=False)
+    with open(os.path.join(REFERENCE_COLLECTION, "lift", "fixed.json")) as f:
+        reference = json.load(f)
+    assert reference["params"] == {**reference["params"], "seed": 0, "dart_sigma": 0.1}
+    assert episode_digests(out) == reference["episode_digests"][:3]
+    with h5py.File(out, "r") as f:
+        assert json.loads(f["data"].attrs["env_args"])["env_kwargs"]["horizon"] == 90  # what policies play with
 
 
 def test_interrupted_collection_leaves_no_file_and_resumes(tmp_path):

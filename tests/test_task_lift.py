@@ -63,7 +63,7 @@ def test_action_dim_horizon_and_block_observations():
         obs = e.reset()
         assert isinstance(e, MVLift) and e.action_dim == 4
         assert obs["block_pos"].shape == (3,) and obs["block_quat"].shape == (4,)
-        assert e.horizon == 60
+        assert e.demo_horizon == 60 and e.horizon == 90
         assert e.success_hold_steps == 5
     # the fixed view is the nominal pose; the multiview pose differs
     np.testing.assert_allclose(envs["fixed"]._get_observations()["base_pose"], 0.0, atol=1e-9)

@@ -192,7 +192,7 @@ def test_action_dim_horizon_and_peg_observations():
     e = robosuite.make("MVPickAndInsert", robots="MVPanda", view="multiview", seed=3)
     obs = e.reset()
     assert isinstance(e, MVPickAndInsert) and e.action_dim == 7
-    assert e.horizon == 100
+    assert e.demo_horizon == 100 and e.horizon == 150
     for key in ("peg_pos", "peg_quat", "hole_pos", "base_pose"):
         assert key in obs
     e.close()

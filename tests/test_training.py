@@ -495,6 +495,82 @@ def test_snapshots_every_n_epochs_hold_that_epochs_weights_and_leave_training_un
     assert CheckpointPolicy(str(runs[2] / "model_epoch_2.pth")).ckpt["mv_bench"]["snapshot_epoch"] == 2
 
 
+def dataset_observations(dataset, demo="demo_0", steps=range(0, 20, 4)):
+    """Raw observations (env layout) of some steps of one demo."""
+    with h5py.File(dataset, "r") as f:
+        obs = f[f"data/{demo}/obs"]
+        return [{k: obs[k][t] for k in SHAPES} for t in steps]
+
+
+def test_a_snapshot_ensemble_is_the_mean_of_its_epochs_and_survives_a_kill(door_dataset, tmp_path, capsys):
+    with open(QUICK) as f:
+        spec = json.load(f)
+    spec["train"]["num_epochs"] = 3
+    spec["experiment"]["save"].update(on_best_validation=False, every_n_epochs=1)
+    config_path = tmp_path / "bc_3_epochs_last.json"
+    config_path.write_text(json.dumps(spec))
+    quiet = lambda *a: None  # noqa: E731
+
+    def run(out, **kw):
+        return T.train(C.load_config(str(config_path), 2), door_dataset, str(out), 0, device="cpu",
+                       snapshot_ensemble=[3, 1], **kw)
+
+    full = tmp_path / "full"
+    summary = run(full, log=quiet)
+    assert summary["weights"] == "snapshot_mean" and summary["snapshot_ensemble"] == [1, 3]
+    assert summary["members"] == 2 and summary["policy_members"] == 4
+    ckpt = load_checkpoint(str(full / "model_best.pth"))
+    assert ckpt["algo_name"] == "bc_ensemble" and json.loads(ckpt["config"])["algo"]["ensemble"]["n"] == 4
+    # the policy's action is the mean of the two epochs' two-member snapshots, 4 members in all
+    obs = dataset_observations(door_dataset)
+    policy = CheckpointPolicy(str(full / "model_best.pth"), device="cpu")
+    snapshots = [CheckpointPolicy(str(full / f"model_epoch_{e}.pth"), device="cpu") for e in (1, 3)]
+    mean = np.mean([s.act_batch(obs) for s in snapshots], axis=0)
+    assert np.allclose(policy.act_batch(obs), mean, atol=1e-6)
+    assert not np.allclose(snapshots[0].act_batch(obs), snapshots[1].act_batch(obs), atol=1e-3)
+    assert policy.rollout_policy.last_member_actions.shape[0] == 4
+
+    class Killed(Exception):
+        pass
+
+    def killed_after_epoch_2(message):
+        if message.startswith("epoch    2"):
+            raise Killed
+
+    cut = tmp_path / "cut"
+    with pytest.raises(Killed):
+        run(cut, log=killed_after_epoch_2)
+    cli = ["--config", str(config_path), "--dataset", door_dataset, "--ensemble", "2", "--seed", "0",
+           "--output", str(cut), "--device", "cpu", "--snapshot-ensemble", "1,3", "--resume"]
+    assert T.main(cli) == 0 and "resumed after epoch 2" in capsys.readouterr().out
+    a, b = (flat_tensors(load_checkpoint(str(d / "model_best.pth"))["model"]) for d in (cut, full))
+    assert a and a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # epoch 1's weights survived
+    # the same folder asked for other epochs is another run, not the finished one
+    assert T.main(cli[:-3] + ["--snapshot-ensemble", "2,3", "--resume"]) == 0
+    assert "nothing to do" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("epochs, keep_best, needle", [
+    ([4], False, "epoch 4 is after the run's last"),
+    ([2, 2], False, "distinct positive integers"),
+    ([0, 3], False, "distinct positive integers"),
+    ([2, 3], True, "on_best_validation false"),
+])
+def test_a_snapshot_ensemble_the_run_cannot_make_is_a_one_line_error(door_dataset, tmp_path, capsys, epochs,
+                                                                       keep_best, needle):
+    with open(QUICK) as f:
+        spec = json.load(f)
+    spec["train"]["num_epochs"] = 3
+    spec["experiment"]["save"]["on_best_validation"] = keep_best
+    config_path = tmp_path / "bc.json"
+    config_path.write_text(json.dumps(spec))
+    out = tmp_path / "out"
+    err = one_line_error(capsys, ["--config", str(config_path), "--dataset", door_dataset, "--ensemble", "1",
+                                  "--output", str(out), "--device", "cpu",
+                                  "--snapshot-ensemble", ",".join(map(str, epochs))])
+    assert needle in err and not out.exists()
+
+
 def test_quick_training_lowers_the_loss_and_records_the_run(trained):
     with open(os.path.join(trained, "summary.json")) as f:
         summary = json.load(f)

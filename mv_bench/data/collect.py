@@ -6,6 +6,10 @@ attempt is a pure function of (task, view, s, k). Workers run attempts in parall
 main process keeps the successful ones in attempt order until it has the number asked
 for, so the dataset does not depend on the number of workers. Failed attempts are
 counted and reported, never written.
+
+An attempt runs within the task's demo horizon (``demo_horizon``, shorter than the
+horizon policies are scored with) unless ``env_kwargs`` sets a ``horizon``; the dataset's
+env metadata records the task's own horizon, the one its policies play with.
 """
 from __future__ import annotations
 
@@ -81,6 +85,7 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
     probe = make_env(task, view=view, **env_kwargs)
     try:
         meta = env_meta(probe)
+        attempt_kwargs = {"horizon": probe.demo_horizon, **env_kwargs}
     finally:
         probe.close()
     if resume and os.path.exists(out):
@@ -99,9 +104,10 @@ def collect(task: str, view: str, episodes: int, out: str, seed: int = 0, worker
     steps, start = 0, time.perf_counter()
     bar = tqdm(total=episodes, initial=have, desc=f"collect {task}/{view}", disable=not progress)
     ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(task, view, env_kwargs, noise)) if workers > 1 else None
+    pool = (ctx.Pool(workers, initializer=_init_worker, initargs=(task, view, attempt_kwargs, noise))
+            if workers > 1 else None)
     if pool is None:
-        _init_worker(task, view, env_kwargs, noise)
+        _init_worker(task, view, attempt_kwargs, noise)
     try:
         while have < episodes:
             if next_attempt >= max_attempts:

@@ -118,8 +118,9 @@ class Expert:
                 return action
 
     def slack(self, steps_needed: int) -> int:
-        """Control steps left in the horizon beyond ``steps_needed`` (what pauses may use)."""
-        return max(0, self.env.horizon - self.t - steps_needed)
+        """Control steps left in the demos' horizon (the task's ``demo_horizon``, or the
+        env's horizon where that is shorter) beyond ``steps_needed``: what pauses may use."""
+        return max(0, min(self.env.horizon, self.env.demo_horizon) - self.t - steps_needed)
 
     def wrist(self):
         """(angle, lower limit, upper limit) of the arm's last joint (radians), the wrist's

@@ -307,13 +307,15 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     (total control steps), ``wall_time_s`` (seconds, worker start-up included), ``videos``
     ({"success": path, "failure": path}, those written), ``workers`` and ``lanes`` (as
     used), ``episode_failure_reason`` [str or None] (``"non-finite action"``, or None),
-    ``observation_keys`` (sorted: the keys the policy was given); for a policy that
+    ``observation_keys`` (sorted: the keys the policy was given), ``horizon`` (the
+    episodes' step limit: the task's, unless ``env_kwargs`` sets one); for a policy that
     reports per-row ``last_spreads`` from ``act_batch`` (an ensemble checkpoint) also
     ``episode_spread`` [float] (each episode's mean member spread over its steps) and
     ``mean_spread`` (over all steps).
     """
     from tqdm import tqdm
 
+    from mv_bench.tasks import task_class
     from mv_bench.training.policy import as_policy
 
     if episodes < 1:
@@ -355,7 +357,9 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
             envs.close(force=not finished)
 
     videos = book.write_videos(video_stem)
-    return book.result(seeds, wall_time_s=time.perf_counter() - start, videos=videos, workers=workers, lanes=n_lanes)
+    horizon = env_kwargs.get("horizon", task_class(task).default_horizon)
+    return book.result(seeds, wall_time_s=time.perf_counter() - start, videos=videos, workers=workers, lanes=n_lanes,
+                       horizon=horizon)
 
 
 __all__ = ["LANES", "CONSTRUCTION_SEED", "NON_FINITE_ACTION", "episode_seeds", "evaluate"]

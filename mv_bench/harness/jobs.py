@@ -162,12 +162,13 @@ def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
     config = load_config(config_path, p["ensemble"], init=p["init"])
     summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
                     demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None),
-                    resume=resume)
+                    resume=resume, snapshot_ensemble=p.get("snapshot_ensemble"))
     policy = paths.policy(job.task, p["view"], p["demos"], p["seed"])
     os.makedirs(os.path.dirname(policy), exist_ok=True)
     with atomic_path(policy) as tmp:
         shutil.copyfile(summary["checkpoint"], tmp)
     return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
+            "snapshot_ensemble": summary["snapshot_ensemble"], "policy_members": summary["policy_members"],
             "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
             "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"],
             "policy_file": os.path.relpath(policy, paths.results), "policy_sha256": file_sha256(policy)}

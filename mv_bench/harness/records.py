@@ -70,7 +70,8 @@ KINDS = ("collect", "train", "eval")
 
 #: the fields of an eval record that come from ``mv_bench.harness.evaluate.evaluate``'s result
 EVAL_RESULT_FIELDS = ("episodes", "successes", "success_rate", "episode_success", "episode_returns", "episode_steps",
-                      "episode_base_yaw", "mean_base_yaw", "lanes", "episode_failure_reason", "observation_keys")
+                      "episode_base_yaw", "mean_base_yaw", "lanes", "episode_failure_reason", "observation_keys",
+                      "horizon")
 
 
 def eval_result_fields(result: dict, results_dir: str) -> dict:

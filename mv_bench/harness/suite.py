@@ -20,9 +20,12 @@ A suite file (``configs/suites/quick.json``) names only what differs from
                   dart_sigma: the standard deviation of the Gaussian noise added to the
                   executed arm actions (normalised action units; the recorded labels stay
                   the clean expert actions)
-    train         {config, ensemble, patience, init, overrides, gpus}: ``config`` is a
-                  robomimic BC config JSON, relative to the suite file; ``overrides`` a
-                  nested dict merged into it (e.g. {"train": {"num_epochs": 40}});
+    train         {config, ensemble, snapshot_ensemble, patience, init, overrides, gpus}:
+                  ``config`` is a robomimic BC config JSON, relative to the suite file;
+                  ``overrides`` a nested dict merged into it (e.g. {"train": {"num_epochs":
+                  40}}); ``snapshot_ensemble`` the epochs whose weights make each policy
+                  (their mean action; null: the weights training ends with; see
+                  mv_bench.training.train);
                   ``gpus`` the share of one CUDA GPU each training job takes (0: train on
                   the CPU; 0.25: four jobs share a GPU; at most 1)
     eval          {episodes, env_seed, workers, lanes, videos}: every policy sees the same
@@ -62,8 +65,8 @@ DEFAULTS = {
     "demo_counts": [200],
     "seeds": [1],
     "collect": {"seed": 0, "dart_sigma": 0.1, "workers": 1},
-    "train": {"config": "../bc_benchmark.json", "ensemble": 1, "patience": 30, "init": None, "overrides": {},
-              "gpus": 0},
+    "train": {"config": "../bc_benchmark.json", "ensemble": 1, "snapshot_ensemble": [30, 40, 50], "patience": 30,
+              "init": None, "overrides": {}, "gpus": 0},
     "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": LANES, "videos": True},
     "ood": None,
 }
@@ -205,7 +208,29 @@ def load_suite(path: str, overrides=()) -> Suite:
     suite = Suite(spec=spec, path=path)
     if not os.path.isfile(suite.train_config_path()):
         raise SuiteError(f"{path}: train.config {suite.train_config_path()} does not exist")
+    _check_snapshot_ensemble(path, suite)
     return suite
+
+
+def _check_snapshot_ensemble(path, suite) -> None:
+    """SuiteError unless ``train.snapshot_ensemble`` fits the training config it is used with."""
+    from robomimic.config import config_factory
+
+    from mv_bench.training.config import TrainError, check_snapshot_ensemble
+
+    try:
+        with open(suite.train_config_path()) as f:
+            config = _merge(json.load(f), suite.spec["train"]["overrides"])
+    except ValueError as err:
+        raise SuiteError(f"{path}: train.config {suite.train_config_path()} is not valid JSON ({err})") from None
+    default = config_factory("bc")
+    num_epochs = config.get("train", {}).get("num_epochs", default.train.num_epochs)
+    keep_best = config.get("experiment", {}).get("save", {}).get("on_best_validation",
+                                                                 default.experiment.save.on_best_validation)
+    try:
+        check_snapshot_ensemble(suite.spec["train"]["snapshot_ensemble"], num_epochs, bool(keep_best))
+    except TrainError as err:
+        raise SuiteError(f"{path}: train.snapshot_ensemble: {err}") from None
 
 
 #: a view set's name: it becomes part of job ids, file names and the policy name bc_<name>
@@ -289,7 +314,8 @@ def expand(suite: Suite) -> list:
                 for seed in spec["seeds"]:
                     train = spec["train"]
                     tparams = {"view": view, "demos": demos, "seed": seed, "ensemble": train["ensemble"],
-                               "patience": train["patience"], "init": train["init"], "overrides": train["overrides"],
+                               "snapshot_ensemble": train["snapshot_ensemble"], "patience": train["patience"],
+                               "init": train["init"], "overrides": train["overrides"],
                                "config": suite.train_config_path()}
                     tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
                                params=tparams, deps=[cjob.id], cpus=1, gpus=float(train["gpus"]))

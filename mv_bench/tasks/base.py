@@ -34,6 +34,7 @@ MuJoCo geom seen at each base-camera pixel (same 64x48 image, same upright orien
 """
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -66,6 +67,16 @@ POLICY_KEYS = (
     "robot0_gripper_qpos_history",
 )
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
+#: a policy's episode lasts this many times the demos' horizon
+POLICY_TIME_FACTOR = 1.5
+
+
+def policy_horizon(demo_horizon: int) -> int:
+    """A task's episode length for policies (control steps): :data:`POLICY_TIME_FACTOR`
+    times its demos' horizon, rounded up to whole seconds at 10 Hz (e.g. 100 -> 150,
+    60 -> 90). The scripted experts' longest demos nearly fill their horizon; an imitator,
+    slower and with corrections of its own, gets half as long again."""
+    return int(math.ceil(POLICY_TIME_FACTOR * demo_horizon / 10) * 10)
 
 
 class NonFiniteActionError(ValueError):
@@ -129,8 +140,11 @@ class MVEnv(FusedStepMixin, StepEndObservations, ContactQueries, TaskObservation
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
     #: composite controller config file
     controller_config_path = mv_panda.DEFAULT_CONTROLLER
-    #: default horizon (control steps at 10 Hz)
-    default_horizon = 100
+    #: the demos' horizon (control steps at 10 Hz): the scripted expert plans its pauses to
+    #: end within it, and a collection attempt that has not succeeded by then fails
+    demo_horizon = 100
+    #: a policy's episode length (control steps): :func:`policy_horizon` of the demos'
+    default_horizon = policy_horizon(demo_horizon)
     #: how long success must hold before the episode ends (seconds)
     success_hold_time = 0.0
     #: the task's unnormalised reward on success (``scaled_reward`` maps it to ``reward_scale``)

@@ -11,7 +11,7 @@ import numpy as np
 from robosuite.utils.observables import sensor
 
 from mv_bench.tasks import cabinet
-from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.base import MVEnv, policy_horizon
 from mv_bench.tasks.scene import START_EEF_R_B
 
 #: the arm's start: centre and half sizes of the box the grip site is drawn from (base
@@ -23,7 +23,8 @@ START_BOX_HALF_B = np.array([0.06, 0.025, 0.025])
 class CabinetEnv(MVEnv):
     """Base of the cabinet tasks; see the module docstring."""
 
-    default_horizon = 120
+    demo_horizon = 120
+    default_horizon = policy_horizon(demo_horizon)
     success_hold_time = 0.5
     success_reward = 2.5
     carcass: cabinet.Carcass

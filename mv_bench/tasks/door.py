@@ -45,7 +45,7 @@ while both finger pads do (a grasp) + opening ``1.0 * clip(angle / 90 deg, 0, 1)
 (``reward_shaping=False``): 1 on completion, times ``reward_scale``.
 
 Actions: 7 dims, OSC_POSE deltas in the base frame (dx, dy, dz, droll, dpitch, dyaw) +
-gripper (-1 open, 1 close), MVEnv's default controller. Horizon: 120 steps at 10 Hz.
+gripper (-1 open, 1 close), MVEnv's default controller. Horizon: 180 steps at 10 Hz (demos: 120).
 
 Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
 robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``handle_pos`` and
@@ -78,7 +78,6 @@ class MVDoor(CabinetEnv):
     workspace_centre = WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
-    default_horizon = 120
     success_hold_time = 0.5
 
     #: door angle beyond which the task is solved (radians)

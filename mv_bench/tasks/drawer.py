@@ -41,7 +41,7 @@ open enough; otherwise reaching ``1 - tanh(10 d)`` (d: grip site to the bar's ce
 ``reward_scale``.
 
 Actions: 7 dims, OSC_POSE deltas in the base frame + gripper (MVEnv's default controller).
-Horizon: 120 steps at 10 Hz.
+Horizon: 180 steps at 10 Hz (demos: 120).
 
 Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
 robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``handle_pos`` and
@@ -75,7 +75,6 @@ class MVDrawer(CabinetEnv):
     workspace_centre = WORKSPACE_CENTRE
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
-    default_horizon = 120
     success_hold_time = 0.5
 
     drawer = DRAWER

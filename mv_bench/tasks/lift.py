@@ -31,7 +31,7 @@ Reward (robosuite Lift style, divided by 2.25 and multiplied by ``reward_scale``
 
 Actions: 4 dims, end-effector translation velocity in the base frame (x, y, z in [-1, 1],
 3 cm per step at full scale) and the gripper (-1 open, 1 close); the hand keeps its start
-orientation (OSC_POSITION). Horizon: 60 steps at 10 Hz.
+orientation (OSC_POSITION). Horizon: 90 steps at 10 Hz (demos: 60).
 
 Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
 robot0_gripper_qpos_history; privileged base_pose) plus the privileged ``block_pos`` and
@@ -43,7 +43,7 @@ import numpy as np
 
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
-from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.base import MVEnv, policy_horizon
 from mv_bench.tasks.scene import BLOCK_BOX_CENTRE, BLOCK_REST_Z, START_EEF_POS_B, add_block_table, make_block, set_block_pose
 from mv_bench.tasks.scene import BLOCK_WORKSPACE_CENTRE as WORKSPACE_CENTRE
 
@@ -58,7 +58,8 @@ class MVLift(MVEnv):
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = MULTIVIEW_YAW_BOUNDS
     controller_config_path = mv_panda.POSITION_CONTROLLER
-    default_horizon = 60
+    demo_horizon = 60
+    default_horizon = policy_horizon(demo_horizon)
     success_hold_time = 0.5
     success_reward = 2.25
 

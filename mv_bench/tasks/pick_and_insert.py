@@ -65,7 +65,7 @@ plus privileged ``peg_pos``/``peg_quat`` (the peg body's centre and orientation,
 ``hole_pos`` (the hole axis at the fixture's top surface, a constant), ``base_pose``.
 
 Actions: 7 dims, OSC_POSE deltas in the base frame + gripper (MVEnv's default).
-Horizon: 100 control steps at 10 Hz.
+Horizon: 150 control steps at 10 Hz (demos: 100).
 """
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ from robosuite.utils.mjcf_utils import new_body, new_element
 from robosuite.utils.observables import sensor
 
 from mv_bench.robots import mv_panda
-from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.base import MVEnv, policy_horizon
 from mv_bench.tasks.scene import START_EEF_POS_B, TABLE_TOP_Z, add_table
 
 # --- geometry (metres) -------------------------------------------------------------------
@@ -114,7 +114,8 @@ class MVPickAndInsert(MVEnv):
     expert = "mv_bench.experts.pick_and_insert:PickAndInsertExpert"
     workspace_centre = np.array([0.56, 0.05, mv_panda.CAMERA_AIM_B[2]])
     nominal_base_yaw = 0.0
-    default_horizon = 100
+    demo_horizon = 100
+    default_horizon = policy_horizon(demo_horizon)
     success_hold_time = 0.2
     success_reward = 5.0
 

@@ -29,7 +29,7 @@ from blue to green, counted while lifted); stack 2.0 while the success test hold
 (``reward_shaping=False``): the stack term only.
 
 Actions: 7 dims (OSC_POSE), end-effector translation and rotation velocity in the base
-frame and the gripper. Horizon: 100 steps at 10 Hz.
+frame and the gripper. Horizon: 150 steps at 10 Hz (demos: 100).
 
 Observations: MVEnv's (basecam_image, basecam_depth, robot0_base_to_eef_pos/quat,
 robot0_gripper_qpos_history; privileged base_pose) plus the privileged
@@ -42,7 +42,7 @@ import numpy as np
 
 from mv_bench.robots import mv_panda
 from mv_bench.robots.placement import STACK_YAW_BOUNDS
-from mv_bench.tasks.base import MVEnv
+from mv_bench.tasks.base import MVEnv, policy_horizon
 from mv_bench.tasks.scene import (BLOCK_BOX_CENTRE, BLOCK_HALF, BLOCK_REST_Z, BLOCK_WORKSPACE_CENTRE, START_EEF_POS_B,
                                   add_block_table, make_block, set_block_pose)
 
@@ -56,7 +56,8 @@ class MVStack(MVEnv):
     nominal_base_yaw = 0.0
     multiview_yaw_bounds = STACK_YAW_BOUNDS
     controller_config_path = mv_panda.DEFAULT_CONTROLLER
-    default_horizon = 100
+    demo_horizon = 100
+    default_horizon = policy_horizon(demo_horizon)
     success_hold_time = 0.5
     success_reward = 2.0
 

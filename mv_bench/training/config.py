@@ -67,6 +67,26 @@ def check_encoder_kwargs(ext: dict) -> None:
                 check(cls, kwargs.get(f"{part}_kwargs"), f"{where}.{part}_kwargs")
 
 
+def check_snapshot_ensemble(epochs, num_epochs: int, keep_best: bool) -> list:
+    """The epochs of a snapshot ensemble (the policy is the mean action of the weights
+    after each of them), sorted; TrainError unless they are distinct positive integers no
+    later than ``num_epochs`` in a run that keeps the last epoch's weights (``keep_best``
+    False: a run that stops early might never reach them). None or empty: no snapshot
+    ensemble, ``[]``."""
+    if not epochs:
+        return []
+    if (not isinstance(epochs, (list, tuple)) or len(set(epochs)) != len(epochs)
+            or not all(isinstance(e, int) and not isinstance(e, bool) and e >= 1 for e in epochs)):
+        raise TrainError(f"the snapshot ensemble's epochs must be distinct positive integers, got {epochs!r}")
+    if max(epochs) > num_epochs:
+        raise TrainError(f"snapshot ensemble epoch {max(epochs)} is after the run's last (train.num_epochs "
+                         f"{num_epochs})")
+    if keep_best:
+        raise TrainError("a snapshot ensemble needs experiment.save.on_best_validation false (a run that stops "
+                         "early might not reach its epochs)")
+    return sorted(epochs)
+
+
 def load_config(path: str, members: int, init: str | None = None, batching: str = "auto"):
     """robomimic config from the bc JSON at ``path``: ``bc_ensemble`` (with
     ``algo.ensemble.n = members`` and ``algo.ensemble.batching = batching``) when

@@ -42,6 +42,7 @@ members' spread recorded) for ensemble checkpoints, and builds every policy with
 from __future__ import annotations
 
 import copy
+import json
 import logging
 from collections import OrderedDict
 
@@ -241,6 +242,23 @@ class BCEnsemble(BC):
     def get_action(self, obs_dict, goal_dict=None):
         """The ensemble's action: the members' mean (B, A)."""
         return self.get_member_actions(obs_dict, goal_dict).mean(dim=0)
+
+
+def ensemble_config(config, n: int, batching: str | None = None):
+    """A ``bc_ensemble`` config of ``n`` members holding every value of ``config`` (a
+    ``bc`` or ``bc_ensemble`` config); ``batching`` None keeps the config's (``"auto"``
+    for a ``bc`` one)."""
+    from robomimic.config import config_factory
+
+    values = json.loads(config.dump())
+    values.pop("algo_name", None)
+    ens = config_factory(ALGO_NAME)
+    with ens.values_unlocked():
+        ens.update(values)
+        ens.algo.ensemble.n = n
+        if batching is not None:
+            ens.algo.ensemble.batching = batching
+    return ens
 
 
 def build_members(algo, n: int, seed: int) -> list:

@@ -2,7 +2,8 @@
 
     mv-bench train --config configs/bc_paper.json --dataset data/door_multiview.hdf5 \\
         [--seed 0] [--output DIR] [--ensemble 5] [--demos 200] [--resample-demos] \\
-        [--patience 30] [--init SOURCE] [--device cpu|cuda] [--batching auto|vmap|loop] [--resume]
+        [--patience 30] [--init SOURCE] [--snapshot-ensemble 30,40,50] [--device cpu|cuda] \\
+        [--batching auto|vmap|loop] [--resume]
 
 The config is robomimic's ``config_factory("bc")`` JSON (``configs/bc_paper.json``); the
 same file trains with robomimic's own loop (``python -m mv_bench.robomimic_scripts train``). What
@@ -37,6 +38,13 @@ this trainer adds:
 * **Snapshots**: with ``experiment.save.every_n_epochs`` N, the weights after every N-th
   epoch are also written as ``DIR/model_epoch_<epoch>.pth`` (the same layout as the
   final checkpoint), so one run gives the own-view success along its epochs.
+* **Snapshot ensembles** (``--snapshot-ensemble E1,E2,...``; a suite's
+  ``train.snapshot_ensemble``): the policy written as ``model_best.pth`` is the mean
+  action of the weights after each of those epochs, as one ``bc_ensemble`` checkpoint of
+  (members x epochs) members. It costs no training, only one forward pass per member
+  when acting. The epochs' weights are kept in memory and in ``resume.pth``; the run
+  must keep the last epoch's weights (``experiment.save.on_best_validation`` false) and
+  reach every epoch.
 * **Checkpoints** robomimic can load: ``DIR/model_best.pth``, written with robomimic's
   checkpoint layout; algo ``bc`` for a single policy, ``bc_ensemble`` for an ensemble
   (``python -m mv_bench.robomimic_scripts run_trained_agent --agent DIR/model_best.pth`` rolls
@@ -65,8 +73,8 @@ import sys
 import numpy as np
 
 from mv_bench.io import write_json
-from mv_bench.training.checkpoint import TrainState, run_fingerprint, save_checkpoint
-from mv_bench.training.config import DEFAULT_PATIENCE, TrainError, load_config
+from mv_bench.training.checkpoint import TrainState, run_fingerprint, save_checkpoint, save_snapshot_ensemble
+from mv_bench.training.config import DEFAULT_PATIENCE, TrainError, check_snapshot_ensemble, load_config
 from mv_bench.training.data import (check_dataset_file, check_dataset_keys, load_split, obs_modalities, place_split,
                                     select_demos)
 from mv_bench.training.loop import BestWeights, EnsembleTrainer, fit
@@ -87,13 +95,9 @@ def build_algo(config, shape_meta, device):
 
     if config.algo_name == "bc":
         # a single policy trains as a one-member ensemble (same code path)
-        from robomimic.config import config_factory
+        from mv_bench.training.ensemble import ensemble_config
 
-        ens = config_factory("bc_ensemble")
-        with ens.values_unlocked():
-            ens.update({k: v for k, v in json.loads(config.dump()).items() if k != "algo_name"})
-            ens.algo.ensemble.n = 1
-        config = ens
+        config = ensemble_config(config, 1)
     from mv_bench.training.encoder import EncoderConfigError
     from mv_bench.training.first_layer import InitSourceError
 
@@ -145,13 +149,18 @@ def epoch_logger(log_file, log, members: int):
     return log_epoch
 
 
-def epoch_saver(saved: TrainState, every, output: str, write_checkpoint):
+def epoch_saver(saved: TrainState, every, output: str, write_checkpoint, keep_epochs=()):
     """``fit``'s per-epoch callback: the resumable state after every epoch, and with
     ``every`` (epochs; None or 0: never) the policy's current weights as
-    ``output/model_epoch_<epoch>.pth`` via ``write_checkpoint(path, extra)``."""
+    ``output/model_epoch_<epoch>.pth`` via ``write_checkpoint(path, extra)``. After each
+    epoch of ``keep_epochs`` the policy's weights are kept in ``saved.snapshots`` (the
+    snapshot ensemble's members) before the state is saved."""
     import torch
 
     def epoch_done(loop):
+        if loop["epoch"] in keep_epochs:
+            saved.snapshots[loop["epoch"]] = {k: v.detach().cpu().clone()
+                                              for k, v in saved.trainer.policy.state_dict().items()}
         saved.save(loop)
         if every and loop["epoch"] % every == 0:
             with torch.random.fork_rng(devices=[]):  # building the plain copy draws initial weights
@@ -175,7 +184,9 @@ def make_summary(run: dict, result: dict, final: dict, device) -> dict:
         "demos": run["subset"], "train_demos": list(run["train_demos"]), "valid_demos": list(run["valid_demos"]),
         "patience": run["patience"], "epochs": result["epochs"], "stopped_early": result["stopped_early"],
         "best_epochs": result["best_epochs"], "best_valid_losses": result["best_valid_losses"],
-        "weights": result["weights"],
+        "weights": "snapshot_mean" if run["snapshot_epochs"] else result["weights"],
+        "snapshot_ensemble": run["snapshot_epochs"] or None,
+        "policy_members": members * max(1, len(run["snapshot_epochs"])),
         "valid_loss": float(np.mean(final["member_losses"])), "valid_ensemble_loss": final["ensemble_loss"],
         "valid_spread": final["spread"], "first_train_loss": result["history"][0]["train_loss"],
         "last_train_loss": result["history"][-1]["train_loss"], "dataset": os.path.abspath(run["dataset"]),
@@ -187,9 +198,12 @@ def make_summary(run: dict, result: dict, final: dict, device) -> dict:
 
 def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_PATIENCE, demos=None,
           resample_demos: bool = False, device: str | None = None, log=print, resume: bool = False,
-          progress: bool = False) -> dict:
+          progress: bool = False, snapshot_ensemble=None) -> dict:
     """Train; write ``output/{model_best.pth, config.json, log.jsonl, summary.json}``.
     Returns the summary (see module docstring).
+
+    ``snapshot_ensemble``: epochs whose weights make the policy written (their mean
+    action; module docstring), or None for the weights the run ends with.
 
     ``resume``: go on from ``output/resume.pth`` (:class:`TrainState`) where an earlier
     run of the same settings stopped, or return its summary if it finished; without it a
@@ -201,6 +215,8 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     import robomimic.utils.obs_utils as ObsUtils
 
     check_dataset_file(dataset)
+    snapshot_epochs = check_snapshot_ensemble(snapshot_ensemble, config.train.num_epochs,
+                                              bool(config.experiment.save.on_best_validation))
     with config.values_unlocked():
         config.train.seed = seed
         config.train.data = os.path.abspath(dataset)
@@ -215,7 +231,7 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     shape_meta = FileUtils.get_shape_metadata_from_dataset(dataset_path=dataset, all_obs_keys=config.all_obs_keys)
     device = resolve_device(config, device)
 
-    fingerprint = run_fingerprint(config, train_demos, valid_demos, patience)
+    fingerprint = run_fingerprint(config, train_demos, valid_demos, patience, snapshot_epochs)
     finished = finished_summary(output, fingerprint) if resume else None
     if finished is not None:
         log(f"{PROG}: {output} holds this run, finished; nothing to do")
@@ -245,19 +261,34 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
                      log=epoch_logger(log_file, log, members), start=start, progress=progress,
                      epoch_done=epoch_saver(saved, config.experiment.save.every_n_epochs, output,
                                             lambda path, extra: save_checkpoint(path, algo, config, env_meta,
-                                                                                shape_meta, extra)),
+                                                                                shape_meta, extra),
+                                            keep_epochs=snapshot_epochs),
                      keep_best=bool(config.experiment.save.on_best_validation))
 
     run = dict(seed=seed, members=members, output=output, subset=subset, train_demos=train_demos,
-               valid_demos=valid_demos, patience=patience, dataset=dataset, start=start, fingerprint=fingerprint)
+               valid_demos=valid_demos, patience=patience, dataset=dataset, start=start, fingerprint=fingerprint,
+               snapshot_epochs=snapshot_epochs)
     summary = make_summary(run, result, trainer.validate(), device)
-    save_checkpoint(summary["checkpoint"], algo, config, env_meta, shape_meta, summary)
+    if snapshot_epochs:
+        save_snapshot_ensemble(summary["checkpoint"], config, [saved.snapshots[e] for e in snapshot_epochs],
+                               env_meta, shape_meta, summary)
+    else:
+        save_checkpoint(summary["checkpoint"], algo, config, env_meta, shape_meta, summary)
     write_json(os.path.join(output, "summary.json"), summary)
     saved.remove()
     log(f"{PROG}: stopped after epoch {result['epochs']} ({'early' if result['stopped_early'] else 'max epochs'}), "
         f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}"
-        + ("" if result["weights"] == "best" else " (the last epoch's weights)"))
+        + {"best": "", "last": " (the last epoch's weights)",
+           "snapshot_mean": f" (the mean of the weights after epochs {snapshot_epochs})"}[summary["weights"]])
     return summary
+
+
+def epoch_list(text: str) -> list:
+    """``"30,40,50"`` -> [30, 40, 50] (argparse type of ``--snapshot-ensemble``)."""
+    try:
+        return [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of epochs: {text!r}") from None
 
 
 def parse_args(argv):
@@ -281,6 +312,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--init", default=None,
                         help="first-layer init: torchvision[:arch], a .npy/.pth path, or orthogonal "
                              "(default: the config's)")
+    parser.add_argument("--snapshot-ensemble", default=None, type=epoch_list, metavar="E1,E2,...",
+                        help="write the policy as the mean action of the weights after these epochs (e.g. "
+                             "30,40,50; needs experiment.save.on_best_validation false)")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available and train.cuda)")
     parser.add_argument("--resume", action="store_true",
                         help="go on from where an interrupted run in --output stopped (its resume.pth)")
@@ -309,7 +343,7 @@ def run(args) -> int:
 
         train(config, args.dataset, output, seed, patience=args.patience, demos=args.demos,
               resample_demos=args.resample_demos, device=args.device, resume=args.resume, progress=True,
-              log=tqdm.write)  # lines above the epoch bar, not through it
+              log=tqdm.write, snapshot_ensemble=args.snapshot_ensemble)  # lines above the epoch bar, not through it
     except TrainError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
