@@ -248,11 +248,10 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     os.makedirs(output, exist_ok=True)
     with open(os.path.join(output, "config.json"), "w") as f:
         f.write(config.dump())
-    log(f"{PROG}: {members} member(s), seed {seed}, {subset}: {len(train_demos)} train / {len(valid_demos)} "
-        f"valid demos ({trainer.n_train} / {len(valid_split['actions'])} samples), batch {trainer.batch_size}, "
-        f"{trainer.steps_per_epoch} steps/epoch, <= {config.train.num_epochs} epochs, patience {patience}, "
-        f"device {device}" + (f", batching {algo.nets['policy'].resolved_batching()}" if members > 1 else "")
-        + (f"; resumed after epoch {start['epoch']}" if start else ""))
+    run = dict(seed=seed, members=members, output=output, subset=subset, train_demos=train_demos,
+               valid_demos=valid_demos, patience=patience, dataset=dataset, start=start, fingerprint=fingerprint,
+               snapshot_epochs=snapshot_epochs)
+    log(start_line(run, trainer, algo, config, len(valid_split["actions"]), device))
 
     with open(os.path.join(output, "log.jsonl"), "w") as log_file:
         for record in start["history"] if start else ():
@@ -265,9 +264,6 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
                                             keep_epochs=snapshot_epochs),
                      keep_best=bool(config.experiment.save.on_best_validation))
 
-    run = dict(seed=seed, members=members, output=output, subset=subset, train_demos=train_demos,
-               valid_demos=valid_demos, patience=patience, dataset=dataset, start=start, fingerprint=fingerprint,
-               snapshot_epochs=snapshot_epochs)
     summary = make_summary(run, result, trainer.validate(), device)
     if snapshot_epochs:
         save_snapshot_ensemble(summary["checkpoint"], config, [saved.snapshots[e] for e in snapshot_epochs],
@@ -277,10 +273,26 @@ def train(config, dataset: str, output: str, seed: int, patience: int = DEFAULT_
     write_json(os.path.join(output, "summary.json"), summary)
     saved.remove()
     log(f"{PROG}: stopped after epoch {result['epochs']} ({'early' if result['stopped_early'] else 'max epochs'}), "
-        f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}"
-        + {"best": "", "last": " (the last epoch's weights)",
-           "snapshot_mean": f" (the mean of the weights after epochs {snapshot_epochs})"}[summary["weights"]])
+        f"best epochs {result['best_epochs']}; checkpoint {summary['checkpoint']}" + weights_note(summary))
     return summary
+
+
+def start_line(run: dict, trainer, algo, config, n_valid: int, device) -> str:
+    """The line a run starts with: members, seed, demos and samples, batches, epochs."""
+    members, start = run["members"], run["start"]
+    return (f"{PROG}: {members} member(s), seed {run['seed']}, {run['subset']}: {len(run['train_demos'])} train / "
+            f"{len(run['valid_demos'])} valid demos ({trainer.n_train} / {n_valid} samples), batch "
+            f"{trainer.batch_size}, {trainer.steps_per_epoch} steps/epoch, <= {config.train.num_epochs} epochs, "
+            f"patience {run['patience']}, device {device}"
+            + (f", batching {algo.nets['policy'].resolved_batching()}" if members > 1 else "")
+            + (f"; resumed after epoch {start['epoch']}" if start else ""))
+
+
+def weights_note(summary: dict) -> str:
+    """What the written policy's weights are, for the run's last line."""
+    if summary["weights"] == "snapshot_mean":
+        return f" (the mean of the weights after epochs {summary['snapshot_ensemble']})"
+    return " (the last epoch's weights)" if summary["weights"] == "last" else ""
 
 
 def epoch_list(text: str) -> list:
