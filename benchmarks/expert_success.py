@@ -2,8 +2,8 @@
 
     python benchmarks/expert_success.py [--episodes 100] [--tasks lift stack] [--dart-sigma 0.1] [--out docs/experts.md]
 
-Episode i of a (task, view) pair is ``env.reset(seed=i)`` with expert seed 10_000 + i, so
-the numbers are reproducible. Writes a Markdown table (with hardware and date) when --out is given.
+Episode i of a (task, view) pair is ``env.reset(seed=i)`` with expert seed 10_000 + i, within
+the task's demo horizon (``mv_bench.experts.success_rate``), so the numbers are reproducible. Writes a Markdown table (with hardware and date) when --out is given.
 """
 import argparse
 import datetime
@@ -13,24 +13,9 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
 import mv_bench  # noqa: E402,F401
-from mv_bench.experts import EXPERTS, DARTNoise, make_expert, run_episode  # noqa: E402
-from mv_bench.tasks import TASKS, VIEWS, make_env  # noqa: E402
-
-
-def success_rate(task, view, episodes, noise=None):
-    successes, steps = 0, []
-    # the experts act on privileged state: no camera needed (rendering does not touch the physics)
-    env = make_env(task, view=view, seed=0, has_offscreen_renderer=False)
-    for i in tqdm(range(episodes), desc=f"{task}/{view}", leave=False):
-        ok, n, _ = run_episode(env, make_expert(env, np.random.default_rng(10_000 + i), noise), seed=i)
-        successes += ok
-        steps.append(n)
-    env.close()
-    return successes / episodes, float(np.mean(steps))
+from mv_bench.experts import EXPERTS, DARTNoise, success_rate  # noqa: E402
+from mv_bench.tasks import TASKS, VIEWS  # noqa: E402
 
 
 def main():
@@ -45,7 +30,7 @@ def main():
         for view in VIEWS:
             start = time.time()
             noise = DARTNoise(sigma=args.dart_sigma) if args.dart_sigma > 0 else None
-            rate, mean_steps = success_rate(task, view, args.episodes, noise)
+            rate, mean_steps = success_rate(task, view, args.episodes, noise, progress=True)
             rows.append((task, view, rate, mean_steps, time.time() - start))
             print(f"{task:18s}{view:11s} success {rate:6.1%}  mean episode {mean_steps:5.1f} steps  ({rows[-1][-1]:.0f} s)")
     if args.out:

@@ -76,6 +76,30 @@ def test_stack_expert_lets_go_before_success(envs):
     assert np.linalg.norm(blue[:2] - green[:2]) < 0.012  # set down near green's centre
 
 
+@pytest.mark.parametrize("seed", [3, 8, 11])
+def test_stack_expert_opens_within_its_drop_height_above_green_and_centred(envs, seed):
+    """The release starts where blue's bottom is less than the episode's drop height
+    (at most 12 mm) above green's top, or rests on it, within 6 mm of the placing spot."""
+    env = envs[("stack", "fixed")]
+    expert = expert_for(env, seed)
+    plan = expert._plan
+    at_release = []
+
+    def watched(obs):
+        before = expert.phase
+        out = plan(obs)
+        if before == "lower" and expert.phase == "release":
+            blue, green = env.sim.data.body_xpos[env.blue_body_id], env.sim.data.body_xpos[env.green_body_id]
+            at_release.append(((blue[2] - S.BLOCK_HALF) - (green[2] + S.BLOCK_HALF), np.linalg.norm(blue[:2] - green[:2])))
+        return out
+
+    expert._plan = watched
+    success, _, _ = run_episode(env, expert, seed=seed)
+    assert success and len(at_release) == 1
+    drop, off = at_release[0]
+    assert -0.003 < drop < expert.drop_height <= 0.012 and off < 0.006 + 0.003  # the spot is within 3 mm of green's centre
+
+
 # --- reproducibility and style -----------------------------------------------------------------
 @pytest.mark.parametrize("task", TASKS)
 def test_same_seeds_give_identical_actions(envs, task):

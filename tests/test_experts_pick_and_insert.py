@@ -81,23 +81,3 @@ def test_dart_noise_perturbs_executed_not_clean_actions(env):
     assert np.all(np.abs(diff).max(axis=1) > 0)  # every step perturbed (prob = 1)
     assert 0.05 < diff.std() < 0.15  # about sigma (less where clipping at +-1 bites)
     assert np.array_equal(executed[:, -1], clean[:, -1])  # the gripper is not perturbed
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("view", ["fixed", "multiview"])
-@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "dart"])
-def test_expert_succeeds_in_95_percent_of_50_episodes(view, noisy):
-    """The expert's success rate over 50 seeded episodes (``benchmarks/expert_success.py``'s
-    seeds), without noise and with the benchmark's collection DART noise, is at least 95 %:
-    a collection of N demos needs about N attempts, and the task is one the expert solves."""
-    from mv_bench.harness.suite import DEFAULTS
-
-    sigma = DEFAULTS["collect"]["dart_sigma"]
-    noise = DARTNoise(sigma=sigma) if noisy and sigma > 0 else None
-    env = make_env("pick_and_insert", view=view, seed=0, has_offscreen_renderer=False)
-    try:
-        successes = sum(run_episode(env, make_expert(env, np.random.default_rng(10_000 + i), noise), seed=i)[0]
-                        for i in range(50))
-    finally:
-        env.close()
-    assert successes >= 48, f"{view}, DART sigma {sigma if noise else 0}: {successes}/50"

@@ -66,5 +66,27 @@ def run_episode(env, expert: Expert, seed: int | None = None, record: bool = Fal
     return success, steps, episode
 
 
+def success_rate(task: str, view: str, episodes: int, noise: DARTNoise | None = None, progress: bool = False):
+    """(success rate, mean episode length in steps) of ``task``'s expert in ``view`` over
+    ``episodes`` seeded episodes, each within the task's demo horizon as a collection
+    runs it: episode i is ``env.reset(seed=i)`` with the expert's generator
+    ``default_rng(10_000 + i)``. No camera is rendered (the experts act on privileged
+    state, and rendering does not touch the physics)."""
+    from tqdm import tqdm
+
+    from mv_bench.tasks import make_env, task_class
+
+    env = make_env(task, view=view, seed=0, has_offscreen_renderer=False, horizon=task_class(task).demo_horizon)
+    successes, steps = 0, []
+    try:
+        for i in tqdm(range(episodes), desc=f"{task}/{view}", leave=False, disable=not progress):
+            ok, n, _ = run_episode(env, make_expert(env, np.random.default_rng(10_000 + i), noise), seed=i)
+            successes += ok
+            steps.append(n)
+    finally:
+        env.close()
+    return successes / episodes, float(np.mean(steps))
+
+
 __all__ = ["DARTNoise", "Expert", "EXPERTS", "NoExpertError", "expert_class", "make_expert", "run_episode",
-           "env_name"]
+           "success_rate", "env_name"]

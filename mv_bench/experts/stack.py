@@ -28,12 +28,15 @@ step (so DART perturbations are corrected, not replayed):
     grasp that slipped is still placed right.
 ``lower``
     Once over green (within 4 mm of the spot, green's centre plus a small per-episode
-    placement offset), set blue down slowly, pressing 2 mm, until it rests on green
-    (faces within 3 mm, in contact) within 1 cm of the spot; then ``settle_pause``
-    steps. Pushed more than 8 mm off the spot, it hovers 1 cm above green and re-centres.
+    placement offset), set blue down slowly towards resting on green, until blue's bottom
+    is less than ``drop_height`` (per episode, 4-12 mm) above green's top within 6 mm of
+    the spot, or rests on it. Pushed more than 8 mm off the spot, it hovers 1 cm above
+    green and re-centres.
 ``release``
-    Hold still and open until the fingers have cleared blue's sides, then
-    ``release_pause`` steps.
+    Hold still and open (blue drops the last few millimetres onto green) until the
+    fingers have cleared blue's sides, then ``release_pause`` steps. Letting go a little
+    above green, rather than on contact, makes the moment to open one an imitator can
+    see: its estimate of blue's height need only be good to the drop height.
 ``retreat``
     Up and away by ``retreat_height``; MVEnv ends the episode after the 0.5 s hold.
 
@@ -42,7 +45,7 @@ the release, sends the expert back to ``reach``.
 
 Per-episode style, all from ``self.rng``: MVLift's (speed scale, gain, hover height, grasp
 offsets and depth, hesitation, pause after closing) plus the grasp yaw offset, carry
-clearance, placement offset and yaw, rotation gain, pauses after setting down and after
+clearance, placement offset and yaw, rotation gain, the drop height, the pause after
 opening, and the retreat height.
 """
 from __future__ import annotations
@@ -91,7 +94,7 @@ class StackExpert(GraspMixin, Expert):
         self.place_offset = r.uniform(-0.003, 0.003, size=2)
         self.place_yaw_offset = float(r.uniform(-0.05, 0.05))
         self.rot_gain = float(r.uniform(1.2, 1.6))
-        self.settle_pause = int(r.integers(0, 2))
+        self.drop_height = float(r.uniform(0.004, 0.012))
         self.release_pause = int(r.integers(0, 3))
         self.retreat_height = float(r.uniform(0.06, 0.10))
         #: steps kept free of pauses for what follows the reach
@@ -230,15 +233,12 @@ class StackExpert(GraspMixin, Expert):
     def _phase_lower(self, s):
         yaw_goal, place, green_top = self._in_hand(s)
         off_centre = np.linalg.norm(s.blue[:2] - place)
-        if self._blue_on_green(s.blue, s.green) and off_centre < 0.01:
-            self.settle_pause = min(self.settle_pause, self.slack(16))
-            if self.settle_pause <= 0:
-                self.phase, self.n, self.hold = "release", 0, s.eef.copy()
-            self.settle_pause -= 1
-        if self.phase != "lower":
+        drop = (s.blue[2] - BLOCK_HALF) - green_top
+        if off_centre < 0.006 and (drop < self.drop_height or self._blue_on_green(s.blue, s.green)):
+            self.phase, self.n, self.hold = "release", 0, s.eef.copy()
             return None
         # set down, pressing 2 mm; pushed off centre, hover just above and re-centre
-        down = green_top + BLOCK_HALF - (0.002 if off_centre < 0.008 else -0.01)
+        down = green_top + BLOCK_HALF - (0.002 if off_centre < 0.006 else -0.01)
         goal = np.array([place[0], place[1], down])
         return self._act(self._block_target(s.eef, s.blue, goal, 0.7), self._turn(s.R_eef, yaw_goal), 1.0)
 
