@@ -419,6 +419,20 @@ def test_keep_best_off_trains_every_epoch_and_ends_with_the_last_weights():
 # --------------------------------------------------------------------------------------
 # mv-bench train, checkpoints, rollouts
 # --------------------------------------------------------------------------------------
+class Killed(Exception):
+    """Raised by a training's log to stop it as a kill would."""
+
+
+def kill_after_epoch_2(run, out):
+    """Run ``run(out, log=...)`` and stop it once epoch 2 is logged (its state saved)."""
+    def killed_after_epoch_2(message):
+        if message.startswith("epoch    2"):
+            raise Killed
+
+    with pytest.raises(Killed):
+        run(out, log=killed_after_epoch_2)
+
+
 def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_dataset, tmp_path, capsys):
     with open(QUICK) as f:
         spec = json.load(f)
@@ -432,16 +446,8 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(door_
 
     full = run(tmp_path / "full", log=quiet)
 
-    class Killed(Exception):
-        pass
-
-    def killed_after_epoch_2(message):
-        if message.startswith("epoch    2"):
-            raise Killed
-
     cut = tmp_path / "cut"
-    with pytest.raises(Killed):
-        run(cut, log=killed_after_epoch_2)
+    kill_after_epoch_2(run, cut)
     assert (cut / "resume.pth").exists() and not (cut / "model_best.pth").exists()
     cli = ["--config", str(config_path), "--dataset", door_dataset, "--ensemble", "2", "--seed", "0",
            "--output", str(cut), "--device", "cpu"]
@@ -530,16 +536,8 @@ def test_a_snapshot_ensemble_is_the_mean_of_its_epochs_and_survives_a_kill(door_
     assert not np.allclose(snapshots[0].act_batch(obs), snapshots[1].act_batch(obs), atol=1e-3)
     assert policy.rollout_policy.last_member_actions.shape[0] == 4
 
-    class Killed(Exception):
-        pass
-
-    def killed_after_epoch_2(message):
-        if message.startswith("epoch    2"):
-            raise Killed
-
     cut = tmp_path / "cut"
-    with pytest.raises(Killed):
-        run(cut, log=killed_after_epoch_2)
+    kill_after_epoch_2(run, cut)
     cli = ["--config", str(config_path), "--dataset", door_dataset, "--ensemble", "2", "--seed", "0",
            "--output", str(cut), "--device", "cpu", "--snapshot-ensemble", "1,3", "--resume"]
     assert T.main(cli) == 0 and "resumed after epoch 2" in capsys.readouterr().out
