@@ -18,14 +18,13 @@ from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, OOD_YAW_RANGES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SUITES = os.path.join(ROOT, "configs", "suites")
+#: a suite's training block for bc_quick (best-validation weights: no snapshot ensemble)
+QUICK_TRAIN = {"config": os.path.join(ROOT, "configs", "bc_quick.json"), "snapshot_ensemble": None}
 SPARSE = {"sparse2": [-0.59, 0.20], "sparse3": [-0.59, -0.20, 0.20], "sparse5": [-0.59, -0.39, -0.20, 0.00, 0.20]}
 #: sha256 of the sorted (job id, config hash) pairs of each existing suite: a change here
-#: means that suite's records no longer count as done. Taken before view sets existed, and
-#: taken again when the defaults changed on purpose (collection with DART noise for every
-#: suite; bc_paper's last-epoch weights and its shipped first layer for evidence and
-#: paper): view sets still add jobs
-#: only, which is what this guards
-FROZEN = {"evidence": (276, "c53785384980b4e3"), "paper": (1810, "f0365af81c95cb92"),
+#: means that suite's records no longer count as done, so it changes only with a default
+#: changed on purpose; view sets add jobs only, which is what this guards
+FROZEN = {"evidence": (276, "173c88db9ba58111"), "paper": (1810, "f0365af81c95cb92"),
           "quick": (20, "5e7b14f54c5a8639"), "smoke": (12, "dca57143f99c1891")}
 
 
@@ -44,7 +43,7 @@ def test_existing_suites_keep_their_jobs_and_hashes(name):
 
 def test_view_sets_only_add_jobs(tmp_path):
     spec = json.load(open(os.path.join(SUITES, "evidence.json")))
-    spec["train"]["config"] = os.path.join(ROOT, "configs", "bc_paper.json")
+    spec["train"] = {"config": os.path.join(ROOT, "configs", "bc_benchmark.json")}
     path = tmp_path / "s.json"
     path.write_text(json.dumps(spec))
     before = {j.id: j.config_hash for j in expand(load_suite(str(path)))}
@@ -89,7 +88,7 @@ def test_a_view_sets_members_enter_its_hashes(tmp_path):
     def hashes(yaws):
         path = tmp_path / "s.json"
         path.write_text(json.dumps({"name": "t", "view_sets": {"two": yaws},
-                                    "train": {"config": os.path.join(ROOT, "configs", "bc_quick.json")}}))
+                                    "train": QUICK_TRAIN}))
         return {j.id: j.config_hash for j in expand(load_suite(str(path)))}
 
     a, b = hashes([-0.59, 0.2]), hashes([-0.59, 0.1])
@@ -105,7 +104,7 @@ def test_a_view_sets_members_enter_its_hashes(tmp_path):
 def test_bad_view_sets_are_one_line_errors(tmp_path, view_sets, message):
     path = tmp_path / "s.json"
     path.write_text(json.dumps({"name": "t", "view_sets": view_sets,
-                                "train": {"config": os.path.join(ROOT, "configs", "bc_quick.json")}}))
+                                "train": QUICK_TRAIN}))
     with pytest.raises(SuiteError, match=message):
         load_suite(str(path))
 
@@ -117,7 +116,7 @@ def _suite_jobs(tmp_path):
     path = tmp_path / "s.json"
     path.write_text(json.dumps({"name": "t", "view_sets": {"sparse2": SPARSE["sparse2"]}, "demo_counts": [4],
                                 "ood": {"demos": 4, "yaw_ranges": [[-0.8, -0.7]]},
-                                "train": {"config": os.path.join(ROOT, "configs", "bc_quick.json")}}))
+                                "train": QUICK_TRAIN}))
     return {j.id: j for j in expand(load_suite(str(path)))}
 
 

@@ -319,8 +319,11 @@ def expand(suite: Suite) -> list:
                                "config": suite.train_config_path()}
                     tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
                                params=tparams, deps=[cjob.id], cpus=1, gpus=float(train["gpus"]))
+                    # no snapshot ensemble trains what a suite without the key trained: same hash
+                    hashed = {k: v for k, v in tparams.items()
+                              if k != "config" and not (k == "snapshot_ensemble" and v is None)}
                     tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
-                                              **{k: v for k, v in tparams.items() if k != "config"}})
+                                                    **hashed})
                     jobs.append(tjob)
                     jobs += _eval_jobs(spec, task, view, demos, seed, tjob, yaws)
     return jobs
