@@ -14,6 +14,8 @@ functions directly (a test, a benchmark script) calls it first. Nothing in
   so that a failed run is noticed.
 * :mod:`mv_bench.compat.models`: mv_bench's encoder parts and ensemble policies made
   known to robomimic.
+* :mod:`mv_bench.compat.train`: training with robomimic's own loop (a suite's BC-RNN)
+  into the folder layout ``mv-bench train`` writes.
 
 Importing this package imports nothing from robomimic; :func:`apply` does.
 """
