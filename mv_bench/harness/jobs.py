@@ -7,6 +7,13 @@ Where things go (``paths``: :class:`Paths`)::
     <results>/runs/<suite>/<job id>.json                    every job: its record
     <results>/policies/<suite>/<task>_<view>_<N>demos_seed<S>.pth   train: a copy of the
                                                             checkpoint, named by its record
+
+A policy other than the suite's default ``bc`` (:mod:`mv_bench.harness.policies`) has
+``<view>-<policy>`` where these names have ``<view>`` (``door_multiview-bc_rnn_200demos_seed1``;
+``-`` is in no view or policy name). A train job runs its policy's trainer: ``mv-bench
+train`` (:func:`mv_bench.training.train.train`) or robomimic's own loop
+(:func:`mv_bench.compat.train.train_with_robomimic`); both leave ``model_best.pth``,
+``log.jsonl`` and ``summary.json`` in the job's folder.
     <work>/logs/<job id, '/' as '_'>.log                    every job: its output
     <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
 
@@ -18,7 +25,6 @@ record carries per-demo digests of the dataset's actions and states instead of t
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import os
@@ -26,7 +32,8 @@ import shutil
 import time
 
 from mv_bench.harness import records
-from mv_bench.harness.suite import Job
+from mv_bench.harness.policies import DEFAULT_POLICY, architecture, training_config
+from mv_bench.harness.suite import Job, policy_name
 from mv_bench.io import atomic_path, file_sha256
 
 
@@ -52,15 +59,29 @@ class Paths:
     def dataset(self, task: str, view: str) -> str:
         return os.path.join(self.work, "data", f"{task}_{view}.hdf5")
 
-    def train_dir(self, task: str, view: str, demos: int, seed: int) -> str:
-        return os.path.join(self.work, "train", f"{task}_{view}_{demos}demos_seed{seed}")
+    @staticmethod
+    def run_name(task: str, view: str, demos: int, seed: int, policy: str = DEFAULT_POLICY) -> str:
+        """A training run's file name: ``door_multiview_200demos_seed1``, with
+        ``multiview-<policy>`` for a policy other than the default."""
+        view_part = view if policy == DEFAULT_POLICY else f"{view}-{policy}"
+        return f"{task}_{view_part}_{demos}demos_seed{seed}"
 
-    def checkpoint(self, task: str, view: str, demos: int, seed: int) -> str:
-        return os.path.join(self.train_dir(task, view, demos, seed), "model_best.pth")
+    @staticmethod
+    def trained(job: Job) -> tuple:
+        """(task, training view, demos, seed, policy) of a train job, or of the policy an
+        eval job scores: the arguments of :meth:`train_dir`, :meth:`checkpoint`, :meth:`policy`."""
+        p = job.params
+        return job.task, p["view"] if job.kind == "train" else p["train_view"], p["demos"], p["seed"], architecture(p)
 
-    def policy(self, task: str, view: str, demos: int, seed: int) -> str:
+    def train_dir(self, task: str, view: str, demos: int, seed: int, policy: str = DEFAULT_POLICY) -> str:
+        return os.path.join(self.work, "train", self.run_name(task, view, demos, seed, policy))
+
+    def checkpoint(self, task: str, view: str, demos: int, seed: int, policy: str = DEFAULT_POLICY) -> str:
+        return os.path.join(self.train_dir(task, view, demos, seed, policy), "model_best.pth")
+
+    def policy(self, task: str, view: str, demos: int, seed: int, policy: str = DEFAULT_POLICY) -> str:
         """The results folder's copy of a train job's checkpoint."""
-        return os.path.join(self.results, "policies", self.suite, f"{task}_{view}_{demos}demos_seed{seed}.pth")
+        return os.path.join(self.results, "policies", self.suite, self.run_name(task, view, demos, seed, policy) + ".pth")
 
     def artifact(self, job: Job) -> str | None:
         """The file later jobs read from ``job`` (None for eval jobs)."""
@@ -68,18 +89,11 @@ class Paths:
         if job.kind == "collect":
             return self.dataset(job.task, p["view"])
         if job.kind == "train":
-            return self.checkpoint(job.task, p["view"], p["demos"], p["seed"])
+            return self.checkpoint(*self.trained(job))
         return None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def _merge(base: dict, overrides: dict) -> dict:
-    out = copy.deepcopy(base)
-    for key, value in overrides.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
 
 
 def collect_dataset(task: str, params: dict, out: str, episodes: int, workers: int = 1, resume: bool = False,
@@ -123,18 +137,16 @@ def train_device(job: Job) -> str:
 
 
 def train_config(job: Job) -> dict:
-    """A train job's robomimic config: its suite's config file with the job's overrides."""
-    with open(job.params["config"]) as f:
-        return _merge(json.load(f), job.params["overrides"])
+    """A train job's robomimic config: its policy's config file with the job's overrides."""
+    return training_config(job.params)
 
 
 def train_progress(job: Job, paths: Paths) -> tuple:
     """(epochs finished, most epochs) of train job ``job``: the lines of its
     ``log.jsonl`` (``mv-bench train`` writes one per finished epoch) and its config's
     ``train.num_epochs`` (early stopping may end it sooner)."""
-    p = job.params
     try:
-        with open(os.path.join(paths.train_dir(job.task, p["view"], p["demos"], p["seed"]), "log.jsonl"), "rb") as f:
+        with open(os.path.join(paths.train_dir(*paths.trained(job)), "log.jsonl"), "rb") as f:
             done = f.read().count(b"\n")
     except OSError:
         done = 0
@@ -146,30 +158,50 @@ def train_progress(job: Job, paths: Paths) -> tuple:
     return min(done, int(most)), int(most)
 
 
-def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
-    import torch
-
+def _train_mv_bench(job: Job, out: str, dataset: str, resume: bool, log) -> dict:
+    """``mv-bench train`` of a train job's config (with its overrides) into ``out``; its summary."""
     from mv_bench.training.train import load_config, train
 
     p = job.params
-    torch.set_num_threads(job.cpus)
-    out = paths.train_dir(job.task, p["view"], p["demos"], p["seed"])
-    os.makedirs(out, exist_ok=True)
-    merged = train_config(job)
     config_path = os.path.join(out, "suite_config.json")
     with open(config_path, "w") as f:
-        json.dump(merged, f, indent=1)
+        json.dump(train_config(job), f, indent=1)
     config = load_config(config_path, p["ensemble"], init=p["init"])
-    summary = train(config, paths.dataset(job.task, p["view"]), out, p["seed"], patience=p["patience"],
-                    demos=p["demos"], device=train_device(job), log=print if progress else (lambda *a: None),
-                    resume=resume, snapshot_ensemble=p.get("snapshot_ensemble"))
-    policy = paths.policy(job.task, p["view"], p["demos"], p["seed"])
+    return train(config, dataset, out, p["seed"], patience=p["patience"], demos=p["demos"], device=train_device(job),
+                 log=log, resume=resume, snapshot_ensemble=p.get("snapshot_ensemble"))
+
+
+def _train_robomimic(job: Job, out: str, dataset: str, resume: bool, log) -> dict:
+    """robomimic's own training loop on a train job's config (with its overrides) into ``out``; its summary."""
+    from mv_bench.compat.train import train_with_robomimic
+
+    p = job.params
+    return train_with_robomimic(train_config(job), dataset, out, p["seed"], p["demos"], device=train_device(job),
+                                init=p["init"], resume=resume, log=log)
+
+
+#: a train job's ``trainer`` parameter (absent: ``mv_bench``) -> the function that trains it
+TRAINERS = {"mv_bench": _train_mv_bench, "robomimic": _train_robomimic}
+
+
+def run_train(job: Job, paths: Paths, resume: bool, progress: bool) -> dict:
+    import torch
+
+    p = job.params
+    torch.set_num_threads(job.cpus)
+    out = paths.train_dir(*paths.trained(job))
+    os.makedirs(out, exist_ok=True)
+    summary = TRAINERS[p.get("trainer", "mv_bench")](job, out, paths.dataset(job.task, p["view"]), resume,
+                                                     print if progress else (lambda *a: None))
+    policy = paths.policy(*paths.trained(job))
     os.makedirs(os.path.dirname(policy), exist_ok=True)
     with atomic_path(policy) as tmp:
         shutil.copyfile(summary["checkpoint"], tmp)
-    return {"train_view": p["view"], "demos": p["demos"], "seed": p["seed"], "members": summary["members"],
-            "snapshot_ensemble": summary["snapshot_ensemble"], "policy_members": summary["policy_members"],
-            "checkpoint": summary["checkpoint"], "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
+    return {"train_view": p["view"], "policy": policy_name(p["view"], architecture(p)), "architecture": architecture(p),
+            "demos": p["demos"], "seed": p["seed"],
+            "members": summary["members"], "snapshot_ensemble": summary["snapshot_ensemble"],
+            "policy_members": summary["policy_members"], "checkpoint": summary["checkpoint"],
+            "epochs": summary["epochs"], "best_epochs": summary["best_epochs"],
             "stopped_early": summary["stopped_early"], "valid_loss": summary["valid_loss"], "device": summary["device"],
             "policy_file": os.path.relpath(policy, paths.results), "policy_sha256": file_sha256(policy)}
 
@@ -209,11 +241,12 @@ def run_eval(job: Job, paths: Paths, progress: bool) -> dict:
 
     p = job.params
     torch.set_num_threads(1)
-    checkpoint = paths.checkpoint(job.task, p["train_view"], p["demos"], p["seed"])
+    checkpoint = paths.checkpoint(*paths.trained(job))
     if not os.path.isfile(checkpoint):
         raise FileNotFoundError(f"checkpoint {checkpoint} does not exist (its train job has not run)")
     fields = {k: p[k] for k in ("policy", "train_view", "train_yaw_range", "demos", "seed", "eval_view", "yaw_range",
                                 "env_seed")}
+    fields["architecture"] = architecture(p)
     if "train_yaws" in p:  # a view set's policy
         fields["train_yaws"] = p["train_yaws"]
     fields["policy_source"] = os.path.abspath(checkpoint)

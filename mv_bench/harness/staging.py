@@ -135,7 +135,7 @@ def stage_in(store: Storage, job, paths, transfer: Transfer):
             transfer.bytes_in += store.get_file(config_key_remote(store, p["config"]), local)
             job = Job.from_dict({**job.to_dict(), "params": {**p, "config": local}})
     elif job.kind == "eval":
-        checkpoint = paths.checkpoint(job.task, p["train_view"], p["demos"], p["seed"])
+        checkpoint = paths.checkpoint(*paths.trained(job))
         transfer.bytes_in += store.get_file(_key(paths, checkpoint), checkpoint)
     transfer.in_s += time.perf_counter() - start
     return job
@@ -158,8 +158,8 @@ def stage_out(store: Storage, job, paths, record: dict, transfer: Transfer) -> N
     if job.kind == "collect":
         files.append(paths.dataset(job.task, p["view"]))
     elif job.kind == "train":
-        out = paths.train_dir(job.task, p["view"], p["demos"], p["seed"])
-        checkpoint = paths.checkpoint(job.task, p["view"], p["demos"], p["seed"])
+        out = paths.train_dir(*paths.trained(job))
+        checkpoint = paths.checkpoint(*paths.trained(job))
         for folder, _, names in os.walk(out):
             files += [os.path.join(folder, n) for n in sorted(names)
                       if os.path.join(folder, n) != checkpoint and not n.endswith(".tmp")]
@@ -179,10 +179,9 @@ def _storage_fields(store: Storage, job, paths, record: dict) -> dict:
     if job.kind == "collect":
         record["dataset"] = store.url(_key(paths, paths.dataset(job.task, p["view"])))
     elif job.kind == "train":
-        record["checkpoint"] = store.url(_key(paths, paths.checkpoint(job.task, p["view"], p["demos"], p["seed"])))
+        record["checkpoint"] = store.url(_key(paths, paths.checkpoint(*paths.trained(job))))
     elif job.kind == "eval":
-        record["policy_source"] = store.url(_key(paths, paths.checkpoint(job.task, p["train_view"], p["demos"],
-                                                                         p["seed"])))
+        record["policy_source"] = store.url(_key(paths, paths.checkpoint(*paths.trained(job))))
     return record
 
 

@@ -32,6 +32,9 @@ A suite file (``configs/suites/quick.json``) names only what differs from
                   ``episodes`` initial conditions, reset seeds episode_seeds(env_seed);
                   ``lanes`` envs are stepped together, their observations one batch for
                   the policy, in ``workers`` processes (see mv_bench.harness.evaluate)
+    policies      the training configs (architecture and hyperparameters) trained in every
+                  training view: ["bc", "bc_rnn"], or {name: settings}; default ["bc"], the
+                  paper's BC from ``train`` (see mv_bench.harness.policies)
     ood           null, or {demos, yaw_ranges, episodes, train_views}: the policies trained
                   on ``demos`` demos are evaluated in the multiview task with base yaws drawn
                   from each [lo, hi] of ``yaw_ranges`` (radians)
@@ -68,6 +71,7 @@ DEFAULTS = {
     "train": {"config": "../bc_benchmark.json", "ensemble": 1, "snapshot_ensemble": [30, 40, 50], "patience": 30,
               "init": None, "overrides": {}, "gpus": 0},
     "eval": {"episodes": 50, "env_seed": 100, "workers": 1, "lanes": LANES, "videos": True},
+    "policies": ["bc"],
     "ood": None,
 }
 OOD_DEFAULTS = {"demos": 200, "yaw_ranges": [], "episodes": 50, "train_views": ["multiview", "fixed"]}
@@ -206,31 +210,22 @@ def load_suite(path: str, overrides=()) -> Suite:
             if view not in spec["views"]:
                 raise SuiteError(f"{path}: ood.train_views has {view!r}, which is not in views")
     suite = Suite(spec=spec, path=path)
-    if not os.path.isfile(suite.train_config_path()):
-        raise SuiteError(f"{path}: train.config {suite.train_config_path()} does not exist")
-    _check_snapshot_ensemble(path, suite)
+    _check_policies(path, spec)
     return suite
 
 
-def _check_snapshot_ensemble(path, suite) -> None:
-    """SuiteError unless ``train.snapshot_ensemble`` fits the training config it is used with."""
-    from robomimic.config import config_factory
+def _check_policies(path, spec) -> None:
+    """SuiteError unless every policy of the suite resolves, its config fits its trainer,
+    and the policies' names (``<policy>_<view>``) are distinct."""
+    from mv_bench.harness import policies
 
-    from mv_bench.training.config import TrainError, check_snapshot_ensemble
-
-    try:
-        with open(suite.train_config_path()) as f:
-            config = _merge(json.load(f), suite.spec["train"]["overrides"])
-    except ValueError as err:
-        raise SuiteError(f"{path}: train.config {suite.train_config_path()} is not valid JSON ({err})") from None
-    default = config_factory("bc")
-    num_epochs = config.get("train", {}).get("num_epochs", default.train.num_epochs)
-    keep_best = config.get("experiment", {}).get("save", {}).get("on_best_validation",
-                                                                 default.experiment.save.on_best_validation)
-    try:
-        check_snapshot_ensemble(suite.spec["train"]["snapshot_ensemble"], num_epochs, bool(keep_best))
-    except TrainError as err:
-        raise SuiteError(f"{path}: train.snapshot_ensemble: {err}") from None
+    resolved = policies.resolve(spec, path)
+    for name, settings in resolved.items():
+        policies.check(path, name, settings)
+    names = [policy_name(view, name) for name in resolved for view, _ in training_views(spec)]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SuiteError(f"{path}: policies and view sets give two policies the name {twice[0]!r}; rename one")
 
 
 #: a view set's name: it becomes part of job ids, file names and the policy name bc_<name>
@@ -259,10 +254,11 @@ def config_hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def policy_name(train_view: str) -> str:
-    """The name of a suite's BC policy trained in ``train_view``: ``"bc_multiview"``,
-    ``"bc_fixed"``, or ``"bc_<name>"`` for a view set."""
-    return f"bc_{train_view}"
+def policy_name(train_view: str, policy: str = "bc") -> str:
+    """The name of a suite's policy ``policy`` (its architecture, e.g. ``"bc"``,
+    ``"bc_rnn"``) trained in ``train_view``: ``"bc_multiview"``, ``"bc_fixed"``,
+    ``"bc_<name>"`` for a view set, ``"bc_rnn_multiview"``."""
+    return f"{policy}_{train_view}"
 
 
 def condition_name(eval_view: str, yaw_range) -> str:
@@ -288,15 +284,30 @@ def training_views(spec: dict) -> list:
         (name, [float(y) for y in yaws]) for name, yaws in spec.get("view_sets", {}).items()]
 
 
+def run_id(task: str, view: str, demos: int, seed: int, policy: str = "bc") -> str:
+    """The part of a train or eval job's id that names its policy's training run:
+    ``door/multiview/200demos/seed1`` for the default policy ``bc``, with the policy's name
+    after the view for any other (``door/multiview/bc_rnn/200demos/seed1``)."""
+    from mv_bench.harness.policies import DEFAULT_POLICY
+
+    return f"{task}/{view}{'' if policy == DEFAULT_POLICY else '/' + policy}/{demos}demos/seed{seed}"
+
+
 def expand(suite: Suite) -> list:
     """The suite's jobs in dependency order: collect per (task, view or view set), train
-    per (task, view or view set, demos, seed), eval per trained policy and evaluation
-    condition. A view set's collect job names its env (``env_view`` "multiview",
-    ``base_yaws``); the jobs of ``views`` have neither, so a suite's view sets leave the
-    hashes of its other jobs (and so their records) as they are."""
+    per (task, view or view set, demos, seed, policy), eval per trained policy and
+    evaluation condition. A view set's collect job names its env (``env_view``
+    "multiview", ``base_yaws``); the jobs of ``views`` have neither, so a suite's view sets
+    leave the hashes of its other jobs (and so their records) as they are; so does a
+    policy for the default policy's jobs (:func:`mv_bench.harness.policies.job_fields`)."""
+    from mv_bench.harness import policies
+
     spec = suite.spec
-    with open(suite.train_config_path()) as f:
-        train_config = json.load(f)
+    resolved = policies.resolve(spec, suite.path)
+    configs = {}
+    for settings in resolved.values():
+        with open(settings["config"]) as f:
+            configs[settings["config"]] = json.load(f)
     jobs = []
     for task in spec["tasks"]:
         for view, yaws in training_views(spec):
@@ -312,21 +323,19 @@ def expand(suite: Suite) -> list:
             jobs.append(cjob)
             for demos in spec["demo_counts"]:
                 for seed in spec["seeds"]:
-                    train = spec["train"]
-                    tparams = {"view": view, "demos": demos, "seed": seed, "ensemble": train["ensemble"],
-                               "snapshot_ensemble": train["snapshot_ensemble"], "patience": train["patience"],
-                               "init": train["init"], "overrides": train["overrides"],
-                               "config": suite.train_config_path()}
-                    tjob = Job(id=f"train/{task}/{view}/{demos}demos/seed{seed}", kind="train", task=task,
-                               params=tparams, deps=[cjob.id], cpus=1, gpus=float(train["gpus"]))
-                    tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash, "config": train_config,
-                                              **{k: v for k, v in tparams.items() if k != "config"}})
-                    jobs.append(tjob)
-                    jobs += _eval_jobs(spec, task, view, demos, seed, tjob, yaws)
+                    for name, settings in resolved.items():
+                        tparams = {"view": view, "demos": demos, "seed": seed, **policies.job_fields(name, settings)}
+                        tjob = Job(id=f"train/{run_id(task, view, demos, seed, name)}", kind="train", task=task,
+                                   params=tparams, deps=[cjob.id], cpus=1, gpus=float(spec["train"]["gpus"]))
+                        tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash,
+                                                        "config": configs[settings["config"]],
+                                                        **{k: v for k, v in tparams.items() if k != "config"}})
+                        jobs.append(tjob)
+                        jobs += _eval_jobs(spec, task, view, demos, seed, tjob, yaws, name)
     return jobs
 
 
-def _eval_jobs(spec, task, train_view, demos, seed, tjob, train_yaws=None) -> list:
+def _eval_jobs(spec, task, train_view, demos, seed, tjob, train_yaws=None, policy="bc") -> list:
     ev = spec["eval"]
     conditions = [(view, None) for view in spec["views"]]
     ood = spec["ood"]
@@ -339,11 +348,13 @@ def _eval_jobs(spec, task, train_view, demos, seed, tjob, train_yaws=None) -> li
         params = {"train_view": train_view, "demos": demos, "seed": seed, "eval_view": eval_view,
                   "yaw_range": yaw_range, "episodes": episodes, "env_seed": ev["env_seed"],
                   "workers": ev["workers"], "lanes": ev["lanes"], "videos": ev["videos"],
-                  "policy": policy_name(train_view),
+                  "policy": policy_name(train_view, policy),
                   "train_yaw_range": train_yaw_range(task, train_view)}
+        if "architecture" in tjob.params:  # a policy other than the default
+            params["architecture"] = tjob.params["architecture"]
         if train_yaws is not None:  # a view set: its yaws, and their hull as the range
             params.update(train_yaw_range=[min(train_yaws), max(train_yaws)], train_yaws=list(train_yaws))
-        job = Job(id=f"eval/{task}/{train_view}/{demos}demos/seed{seed}/{name}", kind="eval", task=task,
+        job = Job(id=f"eval/{run_id(task, train_view, demos, seed, policy)}/{name}", kind="eval", task=task,
                   params=params, deps=[tjob.id], cpus=max(1, ev["workers"]))
         job.config_hash = config_hash({"kind": "eval", "dep": tjob.config_hash,
                                  **{k: v for k, v in params.items() if k not in ("workers", "videos")}})
@@ -357,4 +368,4 @@ def count_jobs(jobs) -> dict:
 
 
 __all__ = ["training_views", "VIEW_SET_NAME", "DEFAULTS", "OOD_DEFAULTS", "SuiteError", "Job", "Suite", "load_suite", "parse_override", "expand", "count_jobs",
-           "config_hash", "policy_name", "condition_name", "train_yaw_range"]
+           "config_hash", "policy_name", "run_id", "condition_name", "train_yaw_range"]

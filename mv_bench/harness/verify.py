@@ -43,7 +43,9 @@ import tempfile
 import numpy as np
 
 from mv_bench import provenance
+from mv_bench.harness.policies import architecture
 from mv_bench.harness.records import RecordError, load_records
+from mv_bench.harness.suite import run_id
 from mv_bench.io import file_sha256
 
 PROG = "mv-bench verify"
@@ -143,7 +145,7 @@ def verify_eval(folder: str, record: dict, trains: dict, workers: int, return_to
     job, p = record["job"], record.get("params")
     if p is None:
         return Check(job, "eval", None, "an outside policy's record (mv-bench eval): its policy is not in the folder")
-    train_id = f"train/{record['task']}/{p['train_view']}/{p['demos']}demos/seed{p['seed']}"
+    train_id = "train/" + run_id(record["task"], p["train_view"], p["demos"], p["seed"], architecture(p))
     train = trains.get((record["suite"], train_id))
     if train is None:
         raise VerifyError(f"{record['_path']}: no record of its train job {train_id} in the folder")
