@@ -34,8 +34,10 @@ accepts. A policy with ``act_batch(obs_list)`` (a :class:`~mv_bench.training.pol
 is built once, and at each step runs once on the observations of all lanes in progress,
 in lane order (batched inference); it must be stateless across steps (plain BC): its
 ``reset()`` is called at the start of every episode, of any lane. Any other policy (a
-user's callable, which may keep state) is built once per lane and called for its lane's
-observation only, its ``reset()`` called before each of the lane's episodes.
+user's callable, which may keep state) and a ``stateful`` one (a BC-RNN checkpoint,
+whose hidden state belongs to one episode) is built once per lane and called for its
+lane's observation only, its ``reset()`` called before each of the lane's episodes; so
+a stateful policy's episodes are the same whatever the number of lanes (tested).
 
 **Same results whatever the worker count.** The lanes, the order in which they take
 episodes and the batches the policy sees are set by ``lanes`` and ``episodes``, never by
@@ -330,7 +332,7 @@ def evaluate(policy_factory, task: str, view: str, episodes: int, env_seed: int 
     n_lanes = min(lanes, episodes)
     workers = min(workers, n_lanes)
     first = as_policy(policy_factory())
-    batched = hasattr(first, "act_batch")
+    batched = hasattr(first, "act_batch") and not getattr(first, "stateful", False)
     # one policy for all lanes when it takes batches, else one per lane
     policies = [first] * n_lanes if batched else [first] + [as_policy(policy_factory()) for _ in range(n_lanes - 1)]
 

@@ -10,9 +10,12 @@ episode.
 
 ``act_batch(obs_list)`` takes the observations of several envs (one each, possibly of
 different episodes) and returns their actions as one float64 array (B, action_dim): one
-network pass instead of B. A policy that has it must be stateless across steps (plain,
-non-RNN BC), since one instance serves every env; ``mv_bench.harness.evaluate`` uses it
-when it is there and otherwise builds one policy per env.
+network pass instead of B. It is only for a policy that is stateless across steps (plain
+BC, ensembles), since one instance serves every env; a policy whose action depends on
+the steps before it (an RNN, which keeps a hidden state per episode) says so with a
+true ``stateful`` attribute, and then neither :func:`act_batch` nor
+``mv_bench.harness.evaluate`` batches it: the evaluation builds one policy per env, as it
+does for a policy without ``act_batch``.
 
 * :class:`CheckpointPolicy`: a robomimic checkpoint (``bc`` from ``mv-bench train
   --ensemble 1`` or robomimic's own ``train``; ``bc_ensemble`` from ``mv-bench train``),
@@ -21,7 +24,9 @@ when it is there and otherwise builds one policy per env.
   keys the policy was trained on, processed as robomimic processes them.
   :meth:`CheckpointPolicy.act_batch` runs the network once on a batch; its actions equal
   the per-observation calls' up to float32 rounding (PyTorch's kernels sum in an order
-  that depends on the batch's size), not bit for bit.
+  that depends on the batch's size), not bit for bit. A BC-RNN checkpoint
+  (``algo.rnn.enabled``) is ``stateful``: robomimic's ``RolloutPolicy`` keeps its hidden
+  state, reset by :meth:`~CheckpointPolicy.reset` (``start_episode``).
 * :class:`CallablePolicy`: a user's function ``f(obs) -> action`` (optional ``reset``).
 * :class:`MeanPolicy`: the mean action of several policies (``mv-bench eval --policy
   a.pth,b.pth``).
@@ -77,7 +82,8 @@ class CheckpointPolicy:
         device: torch device (default: CPU unless the config asks for CUDA and it exists).
 
     Attributes: ``rollout_policy`` (robomimic's ``RolloutPolicy``), ``ckpt`` (the checkpoint
-    dict), ``obs_modalities`` ({key: modality} the policy reads), ``is_ensemble``.
+    dict), ``obs_modalities`` ({key: modality} the policy reads), ``is_ensemble``,
+    ``stateful`` (an RNN policy: its action depends on the episode's steps before).
 
     robomimic must have been adapted in this process (:func:`mv_bench.compat.apply`, which
     the entry points call) for it to build mv_bench's encoders and ensembles.
@@ -98,6 +104,7 @@ class CheckpointPolicy:
         from mv_bench.training.ensemble import EnsemblePolicy
 
         self.is_ensemble = isinstance(self.rollout_policy, EnsemblePolicy)
+        self.stateful = bool(config["algo"].get("rnn", {}).get("enabled", False))
         #: ensembles: the member spread of each row of the last :meth:`act_batch` (B,)
         self.last_spreads = None
 
@@ -143,13 +150,16 @@ class CheckpointPolicy:
         the spread of each row, as ``EnsemblePolicy`` measures it, goes to
         :attr:`last_spreads`, the members' actions (n, B, action_dim) to
         ``rollout_policy.last_member_actions``). Stateless: the episode's ``spreads`` are
-        not touched."""
+        not touched. ValueError for a ``stateful`` policy (one hidden state cannot serve
+        several episodes)."""
         import torch
         import robomimic.utils.obs_utils as ObsUtils
         import robomimic.utils.tensor_utils as TensorUtils
 
         from mv_bench.training.ensemble import member_spread
 
+        if self.stateful:
+            raise ValueError(f"{self.path} is a stateful (RNN) policy: its actions cannot be batched across episodes")
         rollout_policy = self.rollout_policy
         stats = rollout_policy.obs_normalization_stats
         prepared = []
@@ -185,7 +195,10 @@ def as_policy(obj) -> Policy:
 def act_batch(policy, obs_list) -> np.ndarray:
     """Actions (B, action_dim), float64, of ``policy`` for the observations ``obs_list``:
     its own ``act_batch`` if it has one, else one ``policy(obs)`` call per observation in
-    order (so only for a policy whose calls do not depend on the ones before)."""
+    order. Only for a policy whose calls do not depend on the ones before: ValueError for
+    a ``stateful`` one (module docstring)."""
+    if getattr(policy, "stateful", False):
+        raise ValueError("a stateful policy (an RNN) cannot act for several episodes at once; use one per episode")
     if hasattr(policy, "act_batch"):
         return np.asarray(policy.act_batch(obs_list), dtype=np.float64)
     return np.stack([np.asarray(policy(obs), dtype=np.float64) for obs in obs_list])
@@ -194,13 +207,15 @@ def act_batch(policy, obs_list) -> np.ndarray:
 class MeanPolicy:
     """The mean action of several policies (e.g. checkpoints of one training taken at
     different epochs: a snapshot ensemble), each reset before an episode. ``act_batch``
-    averages the members' batched actions; it is there when every member has one."""
+    averages the members' batched actions; it is there when every member has one and none
+    is ``stateful`` (then the mean is stateful too)."""
 
     def __init__(self, members: list):
         if not members:
             raise ValueError("MeanPolicy needs at least one member")
         self.members = list(members)
-        if all(hasattr(m, "act_batch") for m in self.members):
+        self.stateful = any(getattr(m, "stateful", False) for m in self.members)
+        if all(hasattr(m, "act_batch") for m in self.members) and not self.stateful:
             self.act_batch = lambda obs_list: np.mean([act_batch(m, obs_list) for m in self.members], axis=0)
 
     def reset(self) -> None:
