@@ -12,7 +12,7 @@ import numpy as np
 from mv_bench.harness.records import RecordError
 from mv_bench.harness.suite import policy_name
 from mv_bench.report import heldout as _heldout
-from mv_bench.report.vocabulary import FIXED, MULTIVIEW, PI_F, PI_M, POLICY_NAMES
+from mv_bench.report.vocabulary import FIXED, MULTIVIEW, PI_F, PI_M, POLICY_NAMES, POLICY_VARIANTS
 #: the rows' fields, which are also the columns of leaderboard.csv, robustness.csv, training.csv
 LEADERBOARD_FIELDS = ("suite", "task", "policy", "label", "train_view", "eval_view", "demos", "success_mean",
                       "success_2sigma", "success_ci95_lo", "success_ci95_hi", "seeds", "episodes", "successes",
@@ -68,9 +68,15 @@ def _band(rates: list) -> float | None:
 
 
 def policy_order(policy: str) -> tuple:
-    """Sort key: π_m, π_f, then the other policies by name (so too :func:`view_order`
-    for T_m, T_f and the other views, and :func:`demos_order`: by count, None last)."""
-    return (0, "") if policy == PI_M else (1, "") if policy == PI_F else (2, policy)
+    """Sort key: π_m, π_f, the other architectures' π_m and π_f (by architecture), then
+    the other policies by name (so too :func:`view_order` for T_m, T_f and the other
+    views, and :func:`demos_order`: by count, None last)."""
+    if policy in (PI_M, PI_F):
+        return (0, "", policy != PI_M)
+    if policy in POLICY_VARIANTS:
+        arch, view = POLICY_VARIANTS[policy]
+        return (1, arch, view != MULTIVIEW)
+    return (2, policy, False)
 
 
 def view_order(view: str) -> tuple:
@@ -164,12 +170,13 @@ def robustness(curves: dict) -> list:
 
 
 def training(train_records: list) -> list:
-    """Rows (dicts with :data:`TRAINING_FIELDS`) of the ``train`` records, sorted like the
+    """Rows (dicts with :data:`TRAINING_FIELDS`) of the ``train`` records (their policy:
+    the record's ``policy``, else named from its view and ``architecture``), sorted like the
     leaderboard then by seed; ``best_epochs`` as text (one per member), fields a record
     lacks as None."""
     rows = []
     for r in train_records:
-        policy = policy_name(r.get("train_view"))
+        policy = r.get("policy") or policy_name(r.get("train_view"), r.get("architecture", "bc"))
         best = r.get("best_epochs")
         rows.append({"suite": r.get("suite"), "task": r.get("task"), "policy": policy, "label": label(policy),
                      "train_view": r.get("train_view"), "demos": r.get("demos"), "seed": r.get("seed"),
