@@ -1,4 +1,5 @@
-"""The benchmark harness: suites (``suite``), their jobs (``jobs``), the runner
+"""The benchmark harness: suites (``suite``), the policies they train (``policies``),
+their jobs (``jobs``), the runner
 (``runner``: local process pool or Ray, through ``backends``; one run per folder,
 ``lock``), evaluation (``evaluate``, its env workers ``envs``), run records (``records``),
 scoring an outside policy (``score``), re-making a results folder's records
