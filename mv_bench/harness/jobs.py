@@ -7,6 +7,8 @@ Where things go (``paths``: :class:`Paths`)::
     <results>/runs/<suite>/<job id>.json                    every job: its record
     <results>/policies/<suite>/<task>_<view>_<N>demos_seed<S>.pth   train: a copy of the
                                                             checkpoint, named by its record
+    <work>/logs/<job id, '/' as '_'>.log                    every job: its output
+    <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
 
 A policy other than the suite's default ``bc`` (:mod:`mv_bench.harness.policies`) has
 ``<view>-<policy>`` where these names have ``<view>`` (``door_multiview-bc_rnn_200demos_seed1``;
@@ -14,8 +16,6 @@ A policy other than the suite's default ``bc`` (:mod:`mv_bench.harness.policies`
 train`` (:func:`mv_bench.training.train.train`) or robomimic's own loop
 (:func:`mv_bench.compat.train.train_with_robomimic`); both leave ``model_best.pth``,
 ``log.jsonl`` and ``summary.json`` in the job's folder.
-    <work>/logs/<job id, '/' as '_'>.log                    every job: its output
-    <results>/videos/<suite>/<job id, '/' as '_'>_{success,failure}.gif   eval rollouts
 
 Datasets are large and stay in the work folder (``data/suites/<suite>`` by default, not
 in git); records, videos and the policies (1-2 MB a member) are the results: a results
