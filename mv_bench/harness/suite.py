@@ -20,7 +20,8 @@ A suite file (``configs/suites/quick.json``) names only what differs from
                   dart_sigma: the standard deviation of the Gaussian noise added to the
                   executed arm actions (normalised action units; the recorded labels stay
                   the clean expert actions)
-    train         {config, ensemble, snapshot_ensemble, patience, init, overrides, gpus}:
+    train         {config, ensemble, snapshot_ensemble, patience, init, overrides, gpus}: the
+                  settings of the default policy ``bc``, which the other ``policies`` start from:
                   ``config`` is a robomimic BC config JSON, relative to the suite file;
                   ``overrides`` a nested dict merged into it (e.g. {"train": {"num_epochs":
                   40}}); ``snapshot_ensemble`` the epochs whose weights make each policy
