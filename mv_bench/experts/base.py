@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from types import SimpleNamespace
 
+import mujoco
 import numpy as np
 
 from mv_bench.tasks.arm_ik import orientation_error
@@ -48,6 +49,44 @@ def yaw_of(R) -> float:
 def wrap_quarter(a):
     """An angle modulo a quarter turn, in [-pi/4, pi/4) (a cube's yaw symmetry)."""
     return (a + np.pi / 4) % (np.pi / 2) - np.pi / 4
+
+
+def _geom_points(model, data, geom: int) -> np.ndarray:
+    """World points (N, 3), metres, that bound a geom: a mesh's vertices, a box's corners,
+    else the corners of the cube of its bounding radius."""
+    if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh = model.geom_dataid[geom]
+        start = model.mesh_vertadr[mesh]
+        local = model.mesh_vert[start:start + model.mesh_vertnum[mesh]]
+    else:
+        half = model.geom_size[geom] if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_BOX else \
+            np.full(3, model.geom_rbound[geom])
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    return data.geom_xpos[geom] + local @ data.geom_xmat[geom].reshape(3, 3).T
+
+
+def closed_gripper_extent(env):
+    """The box the closed fingers fill, relative to the grip site: ``(lo, hi)``, each (3,)
+    in metres along the base frame B's axes, with the hand at its current orientation
+    and the finger joints at the closed end of their range (their collision geoms; the
+    hand's own geom, higher up, is left out). With the hand pointing down (MVLift's start
+    orientation) ``-lo[2]`` is how far the fingertips reach below the grip site (about
+    8 mm) and ``hi[:2] - lo[:2]`` the closed fingers' footprint on the table. Computed on a
+    scratch copy of the state; the env's own state is not touched."""
+    robot = env.robots[0]
+    model, data = env.sim.model._model, env.sim.data._data
+    scratch = mujoco.MjData(model)
+    scratch.qpos[:] = data.qpos
+    gripper = robot.gripper["right"]
+    for name in gripper.joints:
+        joint = model.joint(name).id
+        lo, hi = model.jnt_range[joint]
+        scratch.qpos[model.jnt_qposadr[joint]] = lo if abs(lo) < abs(hi) else hi  # closed: the end nearer 0
+    mujoco.mj_kinematics(model, scratch)
+    fingers = [model.geom(name).id for name in gripper.contact_geoms if "finger" in name]
+    points = np.vstack([_geom_points(model, scratch, g) for g in fingers])
+    rel_B = (points - scratch.site_xpos[robot.eef_site_id["right"]]) @ env.base_to_world()[:3, :3]
+    return rel_B.min(axis=0), rel_B.max(axis=0)
 
 
 @dataclass(frozen=True)
@@ -156,4 +195,5 @@ class Expert:
         return cmd if norm <= max_norm else cmd * (max_norm / norm)
 
 
-__all__ = ["DARTNoise", "Expert", "TRANSIT_NORM", "within_unit_box", "finger_opening", "yaw_of", "wrap_quarter"]
+__all__ = ["DARTNoise", "Expert", "TRANSIT_NORM", "within_unit_box", "finger_opening", "yaw_of", "wrap_quarter",
+           "closed_gripper_extent"]

@@ -2,7 +2,7 @@
 
 * The table: ``add_table`` builds one from boxes; ``TABLE_TOP_Z`` is the height of every
   table top in mv_bench.
-* The block table of MVLift and MVStack (``add_block_table``) and its 5 cm cubes
+* The block table of MVLift and MVStack (``add_block_table``) and its 5 cm cubes or other boxes
   (``make_block``, ``set_block_pose``).
 * The arm's start orientation, hand pointing straight down with the fingers closing
   along B's y axis (``START_EEF_R_B``), and the fixed start of the table tasks
@@ -64,9 +64,10 @@ def add_block_table(arena) -> None:
     add_table(arena, "table", ((x0 + x1) / 2, (y0 + y1) / 2), TABLE_TOP_Z, ((x1 - x0) / 2, (y1 - y0) / 2))
 
 
-def make_block(name: str, rgba) -> BoxObject:
-    """A free-jointed 5 cm cube in one flat colour (no texture)."""
-    return BoxObject(name=name, size=[BLOCK_HALF] * 3, rgba=list(rgba), material=None,
+def make_block(name: str, rgba, half_size=(BLOCK_HALF,) * 3) -> BoxObject:
+    """A free-jointed box in one flat colour (no texture): by default a 5 cm cube, else of
+    half-sizes ``half_size`` (x, y, z in its own frame, metres)."""
+    return BoxObject(name=name, size=list(half_size), rgba=list(rgba), material=None,
                      friction=(1.0, 0.005, 0.0001), density=500.0)
 
 
