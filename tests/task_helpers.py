@@ -1,5 +1,10 @@
 """Shared by the tasks' tests: the OOD sweeps' extreme base yaws, making a task's env, a
-module-scoped ``env`` fixture, and the seeded-determinism check."""
+module-scoped ``env`` fixture, the seeded-determinism check, and registering a task module
+for a test only (``registered_task_module``, ``forget_task``)."""
+import contextlib
+import gc
+import sys
+
 import numpy as np
 import pytest
 import robosuite
@@ -40,3 +45,47 @@ def check_seeded_determinism(make, seeds, same, moved=(), changed=()):
             assert not np.array_equal(oa[key], oc[key]), key
     for e in (a, b, c):
         e.close()
+
+
+def forget_task(task_name, cls_name):
+    """Undo a task's registration: out of ``TASKS`` and ``EXPERTS`` (if still there),
+    robosuite's ``REGISTERED_ENVS`` and gymnasium's registry."""
+    import gymnasium
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    from mv_bench.tasks import TASKS, registry
+
+    if task_name in TASKS:
+        registry.unregister(task_name)
+    REGISTERED_ENVS.pop(cls_name, None)
+    for key in [k for k in gymnasium.registry
+                if k.startswith("mv_bench/") and gymnasium.registry[k].kwargs.get("task") == task_name]:
+        del gymnasium.registry[key]
+
+
+@contextlib.contextmanager
+def registered_task_module(module_name, cls_name, also_imported=()):
+    """Import the task module ``module_name`` (one that ``mv_bench.tasks`` does not import,
+    such as the template ``mv_bench.tasks.template_push``), which registers its class
+    ``cls_name``; yield the class; then forget the task, the module and the modules named
+    in ``also_imported`` (its expert's, which import it), and collect the class, so that no
+    later test finds it among ``MVEnv``'s subclasses."""
+    import importlib
+
+    def drop_modules():
+        for name in (module_name, *also_imported):
+            sys.modules.pop(name, None)
+            parent, _, child = name.rpartition(".")
+            if parent in sys.modules and hasattr(sys.modules[parent], child):
+                delattr(sys.modules[parent], child)
+
+    drop_modules()
+    cls = getattr(importlib.import_module(module_name), cls_name)
+    task_name = cls.task_name
+    try:
+        yield cls
+    finally:
+        forget_task(task_name, cls_name)
+        drop_modules()
+        del cls
+        gc.collect()

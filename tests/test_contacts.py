@@ -10,7 +10,7 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.utils import sim_utils
 
 from mv_bench.experts import make_expert
-from mv_bench.tasks import make_env
+from mv_bench.tasks import TASKS, make_env
 from mv_bench.sim.contacts import ContactIndex
 
 
@@ -23,8 +23,15 @@ def _groups(env):
     return groups + ["no_such_geom"]
 
 
-@pytest.mark.parametrize("task", ["lift", "stack", "door"])
+# the first three registered tasks (position and pose control, blocks and a handle), for time
+@pytest.mark.parametrize("task", list(TASKS)[:3])
 def test_contacts_and_grasps_match_robosuite_over_an_expert_episode(task):
+    check_contacts_match_robosuite(task)
+
+
+def check_contacts_match_robosuite(task):
+    """The contact and grasp answers over a seeded expert episode of ``task`` are
+    robosuite's, and each is true at some step and false at another."""
     env = make_env(task, view="fixed", seed=3, has_offscreen_renderer=False)
     try:
         obs = env.reset(seed=4)

@@ -24,6 +24,7 @@ def _same_value(a, b, where):
     assert a.tobytes() == b.tobytes(), f"{where}: values differ"
 
 
+# two tasks for time (the robot's sensors are the same in every task): a cabinet and a block task
 @pytest.mark.parametrize("task", ["door", "stack"])
 def test_robot_sensors_return_robosuites_values(task):
     env = make_env(task, view="multiview", seed=0, has_offscreen_renderer=False, use_camera_obs=False)
@@ -112,6 +113,7 @@ def test_base_camera_images_are_those_with_robosuites_mjgui_markers_drawn(task):
     env.close()
 
 
+# two tasks for time (the render path is the same in every task): two scenes of different extent
 @pytest.mark.parametrize("task", ["door", "pick_and_insert"])
 def test_base_camera_render_is_robosuites(task):
     """``_render_basecam_raw`` makes MuJoCo's calls itself for an RGB-D image in the

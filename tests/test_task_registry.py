@@ -1,45 +1,61 @@
 """The task registry: every task class's declared names (``task_name``, ``expert``,
 ``gym_name``) are what TASKS, EXPERTS and the gymnasium ids hold, and a task class defined
 anywhere, here in a test, registers itself."""
+import sys
+
 import gymnasium
 import pytest
-from robosuite.environments.base import REGISTERED_ENVS
 
+import mv_bench.tasks
 import mv_bench.tasks.gym  # noqa: F401  (registers the gymnasium ids)
 from mv_bench.experts import EXPERTS, NoExpertError, expert_class
 from mv_bench.tasks import TASKS, VIEWS, MVEnv, make_env, registry, task_class
 from mv_bench.tasks.lift import MVLift
 
-#: the gymnasium task part each task's ids must have
-EXPECTED_GYM = {"lift": "Lift", "stack": "Stack", "door": "Door", "drawer": "Drawer",
-                "pick_and_insert": "PickAndInsert"}
+from task_helpers import forget_task
 
 
 def declared_task_classes():
-    """Every MVEnv subclass (at any depth) that declares a ``task_name`` of its own."""
+    """Every MVEnv subclass (at any depth) that declares a ``task_name`` of its own and is
+    still its module's attribute of that name (classes that tests define in a function,
+    and forget, are left out)."""
     found, todo = [], [MVEnv]
     while todo:
         cls = todo.pop()
         todo.extend(cls.__subclasses__())
-        if cls is not MVEnv and "task_name" in cls.__dict__:
+        module = sys.modules.get(cls.__module__)
+        if cls is not MVEnv and "task_name" in cls.__dict__ and getattr(module, cls.__name__, None) is cls:
             found.append(cls)
     return found
 
 
+def package_task_modules():
+    """The task modules that ``mv_bench/tasks/__init__.py`` imports, in its order."""
+    with open(mv_bench.tasks.__file__, encoding="utf-8") as f:
+        lines = [line.split() for line in f if line.startswith("from mv_bench.tasks.")]
+    return [words[1] for words in lines if words[2] == "import" and words[1] not in (
+        "mv_bench.tasks.base", "mv_bench.tasks.registry")]
+
+
 def test_every_declared_task_class_is_in_tasks_experts_and_gym():
     classes = {cls.task_name: cls for cls in declared_task_classes()}
-    assert list(TASKS) == ["lift", "stack", "door", "drawer", "pick_and_insert"]
-    assert set(classes) == set(TASKS) == set(EXPECTED_GYM)
+    assert set(classes) == set(TASKS)
+    # TASKS lists the package's tasks in the order of its imports
+    modules = package_task_modules()
+    assert len(modules) == len(TASKS)
+    assert [TASKS[name] for name in TASKS] == [classes[name].__name__ for name in TASKS]
+    assert [classes[name].__module__ for name in TASKS] == modules
     for name, cls in classes.items():
         assert TASKS[name] == cls.__name__ and task_class(name) is cls
         module, attr = EXPERTS[cls.__name__].split(":")
         assert EXPERTS[cls.__name__] == cls.expert
         assert (expert_class(name).__module__, expert_class(name).__name__) == (module, attr)
         for view in VIEWS:
-            spec = gymnasium.registry[f"mv_bench/{EXPECTED_GYM[name]}-{view}-v0"]
+            spec = gymnasium.registry[registry.gym_id(cls, view)]
             assert spec.kwargs == {"task": name, "view": view}
     ids = {k for k in gymnasium.registry if k.startswith("mv_bench/")}
-    assert ids == {f"mv_bench/{g}-{v}-v0" for g in EXPECTED_GYM.values() for v in VIEWS}
+    assert ids == {registry.gym_id(cls, v) for cls in classes.values() for v in VIEWS}
+    assert "mv_bench/PickAndInsert-fixed-v0" in ids  # the default gym name: CamelCase
 
 
 def test_shared_bases_are_not_tasks():
@@ -56,12 +72,7 @@ def cleanup():
     names = []
     yield names
     for task_name, cls_name in names:
-        if task_name in TASKS:
-            registry.unregister(task_name)
-        REGISTERED_ENVS.pop(cls_name, None)
-        for key in [k for k in gymnasium.registry if k.startswith("mv_bench/") and gymnasium.registry[k].kwargs.get(
-                "task") == task_name]:
-            del gymnasium.registry[key]
+        forget_task(task_name, cls_name)
 
 
 def test_a_task_class_defined_in_a_test_registers_itself(cleanup):

@@ -13,11 +13,16 @@ from mv_bench.data.validate import validate
 from mv_bench.tasks import TASKS, VIEWS, make_env
 
 FINGERPRINT = r"""
-import hashlib, json, sys
+import hashlib, importlib, json, sys
 import mv_bench
 from mv_bench.tasks import TASKS, VIEWS, make_env
+tasks = sorted(TASKS)
+if sys.argv[1:]:  # task modules the package does not import: their tasks only
+    for module in sys.argv[1:]:
+        importlib.import_module(module)
+    tasks = sorted(set(TASKS) - set(tasks))
 out = {}
-for task in sorted(TASKS):
+for task in tasks:
     for view in VIEWS:
         env = make_env(task, view=view, seed=7)
         obs = env.reset()
@@ -29,12 +34,19 @@ print(json.dumps(out))
 """
 
 
-def test_seeded_initial_states_and_images_match_across_fresh_processes():
-    runs = [subprocess.run([sys.executable, "-c", FINGERPRINT], capture_output=True, text=True, timeout=600)
+def fingerprints_in_two_processes(*modules):
+    """The seeded initial states' and images' fingerprints (one per task and view), each
+    from a fresh process: every registered task's, or only those of the task modules
+    ``modules`` (which the package does not import)."""
+    runs = [subprocess.run([sys.executable, "-c", FINGERPRINT, *modules], capture_output=True, text=True, timeout=600)
             for _ in range(2)]
     for r in runs:
         assert r.returncode == 0, r.stderr[-2000:]
-    a, b = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
+    return [json.loads(r.stdout.strip().splitlines()[-1]) for r in runs]
+
+
+def test_seeded_initial_states_and_images_match_across_fresh_processes():
+    a, b = fingerprints_in_two_processes()
     assert a == b
     assert len(set(a.values())) == len(a) == 2 * len(TASKS)  # and every (task, view) differs
 
@@ -71,10 +83,7 @@ def test_reward_scale_none_gives_the_unnormalised_reward(task):
 def test_collected_demo_replays_through_robomimic(task, tmp_path):
     """One multiview expert demo per task: our replay stays within 1e-5 of the recorded
     states, and robomimic's playback_dataset --use-actions reports nothing larger."""
-    out = str(tmp_path / f"{task}.hdf5")
-    collect(task, "multiview", 1, out, seed=1, counts=(), progress=False)
-    report = validate(out, replay_demos=1)
-    assert report.ok, report.text()
+    out = collected_demo(task, tmp_path)
     proc = subprocess.run([sys.executable, "-m", "mv_bench.robomimic_scripts", "playback_dataset", "--dataset", out,
                            "--use-actions", "--n", "1"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -84,6 +93,18 @@ def test_collected_demo_replays_through_robomimic(task, tmp_path):
     assert all(d < 1e-5 for d in diverged), max(diverged)
 
 
+def collected_demo(task, tmp_path):
+    """The path of one multiview expert demo of ``task`` (seed 1) under ``tmp_path``, after
+    checking that it validates and that our replay of it stays within 1e-5 of the
+    recorded states."""
+    out = str(tmp_path / f"{task}.hdf5")
+    collect(task, "multiview", 1, out, seed=1, counts=(), progress=False)
+    report = validate(out, replay_demos=1)
+    assert report.ok, report.text()
+    return out
+
+
+# two tasks for time: a cabinet and a block task, both with OSC_POSE
 @pytest.mark.parametrize("task", ["door", "stack"])
 def test_hard_reset_episodes_equal_soft_reset_ones(task):
     """A hard reset (a new MjSim from the XML, so the robot's references are made again
