@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from demo_helpers import write_reach_dataset
+from mv_bench.analysis import feature_frames as FF
 from mv_bench.analysis import feature_recording as FR
 from mv_bench.analysis import features as FT
 from mv_bench.analysis import geometry as geo
@@ -424,7 +425,7 @@ def test_analysis_and_outputs_on_synthetic_samples(tmp_path):
     assert f0["volume_2sigma_cm3"] == pytest.approx(geo.ellipsoid_volume(np.cov(local[0], rowvar=False)) * 1e6)
     provenance = {"task": "door", "env_name": "MVDoor", "episodes": 2, "steps": 3, "seeds": [0, 1], "horizon": 120}
     paths = FT.write_outputs(str(tmp_path / "out"), results, samples, K, provenance)
-    assert sorted(os.listdir(tmp_path / "out")) == ["features.png", "summary.json", "summary.md"]
+    assert sorted(os.listdir(tmp_path / "out")) == ["features.png", "keypoints.npz", "summary.json", "summary.md"]
     assert os.path.getsize(paths[0]) > 10_000
     with open(paths[1]) as f:
         summary = json.load(f)
@@ -433,6 +434,14 @@ def test_analysis_and_outputs_on_synthetic_samples(tmp_path):
     with open(paths[2]) as f:
         md = f.read()
     assert "| pi_m | m0c2 | gripper | 3 | 0.83 (5/6) |" in md and "fewer than 3" in md
+    back = FF.load_keypoints(paths[3])  # the frames and every feature's keypoints, as recorded
+    assert back["label_names"] == ("elsewhere", "gripper", "object") and set(back) == {"label_names", "pi_m", "pi_f"}
+    kp, a = back["pi_m"], samples["pi_m"].arrays()
+    assert kp["images"].shape == (2, 48, 64, 3) and int(kp["channels"]) == 3
+    np.testing.assert_array_equal(kp["episode"], a["episode"])
+    np.testing.assert_allclose(kp["pixels"], a["pixels"], rtol=1e-6)
+    np.testing.assert_array_equal(kp["labels"], a["labels"])
+    assert kp["flat"].shape == a["labels"].shape and not kp["flat"].any()  # every range is 1
 
 
 def test_a_dead_channel_at_the_image_centre_is_not_selected():

@@ -6,7 +6,8 @@ multiview policy (pi_m) and a fixed-view policy (pi_f) land in 3D, as in the pap
         [--episodes 5] [--steps 5] [--seed 1000] [--horizon H] [--out results/features/door]
 
 (also ``python -m mv_bench.analysis.features ...``). Writes ``features.png``,
-``summary.json`` and ``summary.md`` into ``--out`` (default ``results/features/<task>``).
+``summary.json``, ``summary.md`` and ``keypoints.npz`` into ``--out`` (default
+``results/features/<task>``).
 
 Procedure
 ---------
@@ -94,6 +95,9 @@ Outputs
 ``summary.md``
     A Markdown table: policy, feature, label, mean activation, hit fraction, 2-sigma
     volume (cm^3).
+``keypoints.npz``
+    The recorded frames and every feature's keypoint pixels, labels and flat-map masks in
+    every sample (:mod:`mv_bench.analysis.feature_frames`).
 
 Bad input (a missing or unreadable checkpoint, an unknown task, a checkpoint of another
 task, a policy without soft-argmax keypoints, a non-positive count) prints one line on
@@ -110,6 +114,7 @@ import sys
 import numpy as np
 
 from mv_bench.analysis import geometry as geo
+from mv_bench.analysis.feature_frames import FILENAME as KEYPOINTS_FILE, save_keypoints
 from mv_bench.io import file_sha256
 from mv_bench.analysis.feature_recording import (GRASP_RADIUS, PROG, FeatureError, PolicySamples,  # noqa: F401
                                                  SoftArgmaxReader, record_policy)
@@ -451,7 +456,7 @@ def _run(args) -> int:
 
 
 def write_outputs(out: str, results: dict, samples: dict, K, provenance: dict) -> list:
-    """Write ``features.png``, ``summary.json`` and ``summary.md`` into ``out``.
+    """Write ``features.png``, ``summary.json``, ``summary.md`` and ``keypoints.npz`` into ``out``.
 
     Args:
         results: {"pi_m", "pi_f"} -> :func:`analyze`'s result.
@@ -460,12 +465,13 @@ def write_outputs(out: str, results: dict, samples: dict, K, provenance: dict) -
         provenance: task, env_name, episodes, steps, seeds, horizon.
 
     Returns:
-        the three paths written.
+        the four paths written.
     """
     import mv_bench
+    from mv_bench.tasks.labels import LABEL_NAMES
 
     os.makedirs(out, exist_ok=True)
-    paths = [os.path.join(out, n) for n in ("features.png", "summary.json", "summary.md")]
+    paths = [os.path.join(out, n) for n in ("features.png", "summary.json", "summary.md", KEYPOINTS_FILE)]
     plot_features(paths[0], results, samples, K, provenance["task"])
     summary = {
         **provenance, "view": "multiview",
@@ -477,6 +483,8 @@ def write_outputs(out: str, results: dict, samples: dict, K, provenance: dict) -
         json.dump(summary, f, indent=1, default=lambda o: o.tolist())  # numpy arrays and scalars
     with open(paths[2], "w") as f:
         f.write(summary_markdown(summary))
+    save_keypoints(paths[3], samples, {k: flat_samples(s.arrays()["activation_ranges"]) for k, s in samples.items()},
+                   LABEL_NAMES)
     return paths
 
 
