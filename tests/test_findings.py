@@ -298,7 +298,8 @@ def test_report_writes_findings_md_and_the_page_section(tmp_path, capsys):
     assert FD.BOUNDED_LOSS.text in md and FD.COMBINE_TEXT in md
     with open(result["index_html"], encoding="utf-8") as f:
         page = f.read()
-    section = page[page.index("<h2>Findings</h2>"):page.index("<h2>Leaderboard</h2>")]
+    section = page[page.index("<h2>Findings</h2>"):]
+    section = section[:section.index("</section>")]
     parser = _Text()
     parser.feed(section)
     text = "".join(parser.text)

@@ -195,6 +195,13 @@ class SuiteFindings:
     suite: str | None
     findings: list
     records: int = 0
+    #: the most BC seeds (π_m or π_f) that any one condition of the suite's records holds
+    seeds: int = 0
+
+    @property
+    def decidable(self) -> bool:
+        """Whether any finding can reach a verdict: some condition has ``MIN_SEEDS`` seeds."""
+        return self.seeds >= MIN_SEEDS
 
 
 # --------------------------------------------------------------------------- from records
@@ -403,7 +410,8 @@ def findings(records: list) -> list:
     out = []
     for suite in suites:
         mine = [r for r in records if r["suite"] == suite and r.get("kind", "eval") == "eval"]
-        out.append(SuiteFindings(suite, suite_findings(_index(mine)), len(mine)))
+        index = _index(mine)
+        out.append(SuiteFindings(suite, suite_findings(index), len(mine), max(len(s) for s in index.values())))
     return out
 
 

@@ -28,7 +28,7 @@ CSS = """
 .verdict{font-weight:600;padding:0 .35rem;border-radius:3px;white-space:nowrap}
 .v-reproduced{background:#d3f0d8;color:#0b5d1e}.v-not-reproduced{background:#f8d7da;color:#842029}
 .v-inconclusive{background:#fff3cd;color:#664d03}.v-no-data{background:#e9ecef;color:#495057}
-.finding{margin:1rem 0 1.4rem}.finding h4{margin:.2rem 0}
+.finding{margin:1rem 0 1.4rem}.finding h4{margin:.2rem 0}.undecided{font-weight:600}
 """
 
 
@@ -149,31 +149,60 @@ def verdict_html(verdict: str, source: str = FD.PAPER) -> str:
     return f'<span class="verdict v-{verdict.replace(" ", "-")}">{_h(verdict_text(verdict, source))}</span>'
 
 
-def section_html(model: list) -> str:
-    """The body of the page's Findings section (after its ``<h2>``)."""
-    out = [f'<p class="note">{_h(INTRO)} File: <a href="findings.md">findings.md</a>.</p>']
-    for sf in model:
-        heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, escape)
-        out.append(f"<h3>{heading}</h3>")
-        out.append(html_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict, f.source)]
-                                                   for f in sf.findings]))
-        for f in sf.findings:
-            rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
-            if len(f.parts) > 1:
-                rules += f"<li>The finding: {_h(combine_text(f.source))}.</li>"
-            rows = []
-            for p in f.parts:
-                cells = [_h(c) for c in part_cells(p, f.source)]
-                cells[-1] = verdict_html(p.verdict, f.source)
-                rows.append(cells)
-            found = notes(f)
-            note_html = ("<ul class=\"note\">" + "".join(f"<li>{_h(label)}: {_h(n)}</li>" for label, n in found)
-                         + "</ul>") if found else ""
-            out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict, f.source)}</h4>'
-                       f'<p class="note">{_h(f.source)}: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
-                       f"{html_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
+def _suite_html(sf: FD.SuiteFindings) -> str:
+    """One suite's findings: its heading, the summary table and each finding's table."""
+    heading = _h(_NO_SUITE) if sf.suite is None else _suite_heading(sf, escape)
+    out = [f"<h3>{heading}</h3>",
+           html_table(["Finding", "Verdict"], [[_h(f"{f.key}: {f.title}"), verdict_html(f.verdict, f.source)]
+                                               for f in sf.findings])]
+    for f in sf.findings:
+        rules = "".join(f"<li>Rule ({_h(kind.replace('_', ' '))}): {_h(text)}.</li>" for kind, text in rule_lines(f))
+        if len(f.parts) > 1:
+            rules += f"<li>The finding: {_h(combine_text(f.source))}.</li>"
+        rows = []
+        for p in f.parts:
+            cells = [_h(c) for c in part_cells(p, f.source)]
+            cells[-1] = verdict_html(p.verdict, f.source)
+            rows.append(cells)
+        found = notes(f)
+        note_html = ("<ul class=\"note\">" + "".join(f"<li>{_h(label)}: {_h(n)}</li>" for label, n in found)
+                     + "</ul>") if found else ""
+        out.append(f'<div class="finding"><h4>{_h(f.key)}: {_h(f.title)} {verdict_html(f.verdict, f.source)}</h4>'
+                   f'<p class="note">{_h(f.source)}: {_h(f.claim)}.</p><ul class="note">{rules}</ul>'
+                   f"{html_table([_h(h) for h in PART_HEADER], rows, NUMERIC)}{note_html}</div>")
     return "\n".join(out)
 
 
+def undecidable_text(sf: FD.SuiteFindings) -> str:
+    """The one line that stands for the findings of a suite whose records cannot reach a
+    verdict (:attr:`~mv_bench.report.findings.SuiteFindings.decidable` false)."""
+    if sf.suite is None:
+        return f"{_NO_SUITE}."
+    counts = {}
+    for f in sf.findings:
+        counts[verdict_text(f.verdict, f.source)] = counts.get(verdict_text(f.verdict, f.source), 0) + 1
+    tally = ", ".join(f"{n} {v}" for v, n in counts.items())
+    return (f"Suite {sf.suite}: no verdict is possible with {sf.seeds} seed{'s' if sf.seeds != 1 else ''} per "
+            f"condition (a verdict needs at least {FD.MIN_SEEDS} seeds per policy); its {len(sf.findings)} "
+            f"findings read {tally}.")
+
+
+def _folded(summary: str, body: str) -> str:
+    return f"<details><summary>{summary}</summary>{body}</details>"
+
+
+def section_html(model: list) -> str:
+    """The body of the page's Findings section (after its ``<h2>``). A suite whose records
+    cannot reach a verdict shows one line (:func:`undecidable_text`), its tables folded
+    away in a ``<details>``; when no suite can, the introduction is folded away too."""
+    intro = f'<p class="note">{_h(INTRO)} File: <a href="findings.md">findings.md</a>.</p>'
+    blocks = [(sf, _suite_html(sf)) for sf in model]
+    if not any(sf.decidable for sf in model):
+        lines = "".join(f'<p class="undecided">{_h(undecidable_text(sf))}</p>' for sf in model)
+        return lines + _folded("The findings' tables and rules", intro + "\n".join(b for _, b in blocks))
+    return "\n".join([intro] + [b if sf.decidable else f'<p class="undecided">{_h(undecidable_text(sf))}</p>'
+                                 + _folded(f"Suite {escape(sf.suite)}: the tables", b) for sf, b in blocks])
+
+
 __all__ = ["TITLE", "PART_HEADER", "INTRO", "CSS", "verdict_text", "worded", "combine_text", "part_cells", "rule_lines", "notes", "summary_lines", "markdown",
-           "verdict_html", "section_html"]
+           "verdict_html", "undecidable_text", "section_html"]
