@@ -9,10 +9,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from mv_bench.analysis import feature_frames as FF
+from mv_bench.analysis import feature_recording as FR
 from mv_bench.harness import records
 
-from mv_bench.report import page_check, write as report
+from mv_bench.report import feature_plots, page, page_check, write as report
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS
+from mv_bench.tasks.labels import LABEL_ELSEWHERE, LABEL_GRIPPER, LABEL_NAMES
 
 SUITE = "testsuite"
 OUTSIDE_NAME = "ext<b>&co"  # an outside policy whose name must be escaped in the page
@@ -59,6 +62,51 @@ OOD_M = {(-0.8, -0.6): {1: 2, 2: 4}, (-0.6, 0.2): {1: 10, 2: 8}, (0.2, 0.3): {1:
 OOD_F = {(-0.8, -0.6): {1: 0, 2: 0}, (-0.6, 0.2): {1: 3, 2: 5}, (0.2, 0.3): {1: 1}}
 
 
+#: where the made-up feature analysis says its checkpoints were: a path of another machine
+ELSEWHERE = "/work/elsewhere/results/policies"
+#: the pixel (u, v) at which feature m0c0 of π_m sits on the frames (a black 64 x 48 image)
+KEYPOINT_UV = (40.0, 12.0)
+
+
+def _feature_analysis(folder):
+    """A feature-analysis folder as mv-bench analyze-features writes it (made-up numbers):
+    π_m's feature m0c0 qualifies on the gripper (on it in all 4 samples, at KEYPOINT_UV);
+    π_f has none that qualifies, its m0c1 on the gripper half the time."""
+    os.makedirs(folder)
+    Image.new("RGB", (60, 40), (30, 90, 200)).save(os.path.join(folder, "features.png"))
+    episodes = [{"seed": s, "base_pose": [0.0, 0.0, 0.0, yaw], "rule": "close", "anchor": 1, "start": 0, "stop": 2,
+                 "steps_run": 5, "closest_approach_m": 0.02} for s, yaw in ((7, -0.1), (8, -0.4))]
+    policy = {"members": 1, "channels_per_member": 2, "features": 2, "samples": 4, "dead": {"count": 0, "features": []},
+              "episodes": episodes}
+    pi_m = {**policy, "checkpoint": f"{ELSEWHERE}/pi_m.pth", "sha256": "ab" * 32, "qualifying": {"gripper": 1, "object": 0},
+            "most_consistent": {"gripper": [{"feature": "m0c0", "hit_fraction": 1.0, "mean_activation": 3.0}],
+                                "object": [{"feature": "m0c1", "hit_fraction": 0.0, "mean_activation": 1.0}]},
+            "selected": [{"feature": "m0c0", "label": "gripper", "mean_activation": 3.0, "hit_fraction": 1.0, "hits": 4,
+                          "volume_2sigma_cm3": 1.25}]}
+    pi_f = {**policy, "checkpoint": f"{ELSEWHERE}/pi_f.pth", "sha256": "cd" * 32, "qualifying": {"gripper": 0, "object": 0},
+            "most_consistent": {"gripper": [{"feature": "m0c1", "hit_fraction": 0.5, "mean_activation": 2.0}],
+                                "object": [{"feature": "m0c0", "hit_fraction": 0.0, "mean_activation": 1.0}]},
+            "selected": []}
+    summary = {"task": "door", "episodes": 2, "steps": 2, "seeds": [7, 8], "view": "multiview", "date": "2026-01-01",
+               "policies": {"pi_m": pi_m, "pi_f": pi_f}}
+    with open(os.path.join(folder, "summary.json"), "w") as f:
+        json.dump(summary, f)
+    with open(os.path.join(folder, "summary.md"), "w") as f:
+        f.write(f"# SSAM feature analysis: door\n\n- pi_m: `{ELSEWHERE}/pi_m.pth`\n")
+    samples = {}
+    for key, labels in (("pi_m", [LABEL_GRIPPER, LABEL_ELSEWHERE]), ("pi_f", [LABEL_ELSEWHERE, LABEL_GRIPPER])):
+        rec = FR.PolicySamples(checkpoint="x.pth", n_members=1, n_channels=2)
+        rec.episodes = [{**e, "image": np.zeros((48, 64, 3), np.uint8)} for e in episodes]
+        for i in range(4):
+            rec.episode.append(i // 2)
+            rec.step.append(i % 2)
+            rec.pixels.append(np.array([KEYPOINT_UV, (20.0, 30.0)]))
+            rec.labels.append(np.array(labels if i % 2 == 0 or key == "pi_m" else [LABEL_ELSEWHERE] * 2))
+        samples[key] = rec
+    FF.save_keypoints(os.path.join(folder, FF.FILENAME), samples, {k: np.zeros((4, 2), bool) for k in samples},
+                      LABEL_NAMES)
+
+
 def _make_runs(root):
     runs, out = str(root / "runs"), str(root / "out")
     for view in ("multiview", "fixed"):
@@ -89,14 +137,7 @@ def _make_runs(root):
         job = f"train/door/{view}/50demos/seed1"
         records.write_record(records.record_path(runs, SUITE, job),
                              records.make_record("train", SUITE, job, "door", "test", 125.0, **fields))
-    feat = os.path.join(out, "features", "door_ssam")
-    os.makedirs(feat)
-    Image.new("RGB", (60, 40), (30, 90, 200)).save(os.path.join(feat, "features.png"))
-    with open(os.path.join(feat, "summary.json"), "w") as f:
-        json.dump({"spread": 1.0}, f)
-    with open(os.path.join(feat, "summary.md"), "w") as f:
-        f.write("# SSAM spread\n\nTest numbers.\n\n| Policy | Spread (px) |\n|---|---:|\n| pi_m | 1.5 |\n"
-                "| pi_f <x> | 4.25 |\n")
+    _feature_analysis(os.path.join(out, "features", "door_ssam"))
     return runs, out
 
 
@@ -262,14 +303,12 @@ def test_index_links_everything_relatively(made):
         assert os.path.relpath(path, out) in links
     videos = [v for r in records.load_records(runs, kind="eval") for v in r["videos"].values()]
     assert videos and all(v in links for v in videos)
-    assert {"features/door_ssam/features.png", "features/door_ssam/summary.json"} <= links
-    for link in links:
+    assert {"features/door_ssam/features.png", "features/door_ssam/summary.json", "features/door_ssam/keypoints.npz",
+            "plots/features-door_ssam-keypoints.png"} <= links
+    assert {"#leaderboard", "#features", "#provenance"} <= links  # the line of section links
+    for link in links - {link for link in links if link.startswith("#")}:
         assert "://" not in link and not link.startswith(("/", "file:", "data:")), link
         assert os.path.exists(os.path.join(out, link)), link
-    with open(os.path.join(out, "features", "door_ssam", "summary.md"), encoding="utf-8") as f:
-        summary = f.read()
-    assert f'<pre class="summary">{html.escape(summary.rstrip())}</pre>' in page  # summary.md as text, escaped
-    assert "| pi_f &lt;x&gt; | 4.25 |" in page and "<x>" not in page
     assert "ext&lt;b&gt;&amp;co" in page and OUTSIDE_NAME not in page
     assert "http:" not in page and "https:" not in page
 
@@ -285,7 +324,8 @@ def test_training_table_from_the_train_records(made):
         [("bc_multiview", "80", "5", "cpu"), ("bc_fixed", "200", "", "")]
     with open(result["index_html"], encoding="utf-8") as f:
         page = f.read()
-    section = page[page.index("<h2>Training</h2>"):page.index("<h2>Plots</h2>")]
+    section = page[page.index("<h2>Training</h2>"):]
+    section = section[:section.index("</section>")]
     assert "50 43 48 50 41" in section and "0.01230" in section and ">2.1<" in section  # 125 s
     assert section.count("<tr>") == 3  # the header and two policies
 
@@ -329,8 +369,128 @@ def test_run_bad_input(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "cannot write" in err
 
 
-@pytest.mark.skipif(page_check.chromium_path() is None, reason="no chromium")
+def _h2(page_text):
+    class Headings(html.parser.HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.open, self.found = False, []
+
+        def handle_starttag(self, tag, attrs):
+            self.open = tag == "h2"
+
+        def handle_data(self, data):
+            if self.open:
+                self.found.append(data)
+                self.open = False
+
+    parser = Headings()
+    parser.feed(page_text)
+    return parser.found
+
+
+def _section(page_text, key):
+    start = page_text.index(f'<section id="{key}">')
+    return page_text[start:page_text.index("</section>", start)]
+
+
+def test_the_page_opens_on_its_leaderboard_and_plots(made):
+    with open(made[2]["index_html"], encoding="utf-8") as f:
+        text = f.read()
+    assert _h2(text) == ["Leaderboard", "Plots", "View robustness", "Findings", "Training", "Rollout videos",
+                         "Learned features", "Provenance"]
+    assert "| door | π_m | 50 | T_m |" not in text and "0.63–0.90" in _section(text, "leaderboard")
+    assert "testsuite-door-demos.png" in _section(text, "plots")
+
+
+def test_feature_analysis_as_tables_and_keypoint_pictures_without_the_machine_s_paths(made):
+    runs, out, result = made
+    with open(result["index_html"], encoding="utf-8") as f:
+        text = f.read()
+    section = _section(text, "features")
+    assert "<pre" not in text and "/work/" not in text and ELSEWHERE not in text  # summary.md is linked, not dumped
+    assert "<code>pi_m.pth</code>" in section and "sha256 abababababab" in section
+    # the selected feature's row: policy, feature, label, activation, hit fraction (hits/samples), 2σ volume
+    assert ("<tr><td>π<sub>m</sub></td><td>m0c0</td><td>gripper</td><td class=\"num\">3</td>"
+            "<td class=\"num\">1.00 (4/4)</td><td class=\"num\">1.25</td></tr>") in section
+    assert "m0c1 0.50" in section and "close at step 1" in section and "-0.40" in section
+    (picture,) = result["feature_plots"]
+    assert picture == os.path.join(out, "plots", "features-door_ssam-keypoints.png")
+    assert 'src="plots/features-door_ssam-keypoints.png"' in section
+    assert "three features most often on the gripper and on the object; π_m: its selected features" in section
+    with Image.open(picture) as im:
+        rgb = np.asarray(im.convert("RGB")).astype(int)
+    # the drawn keypoints: π_m's gripper feature in the first blue, π_f's m0c1 too, on black frames
+    blue = np.all(np.abs(rgb - (0x1F, 0x77, 0xB4)) <= 8, axis=-1)
+    assert blue.sum() > 50
+
+
+def test_drawn_features_are_the_selected_else_those_most_often_on_a_label():
+    selected = {"selected": [{"feature": "m1c4", "label": "object"}], "most_consistent": {}}
+    assert feature_plots.drawn_features(selected) == ([("m1c4", "object")], True)
+    none = {"selected": [], "most_consistent": {
+        "gripper": [{"feature": "m0c9", "hit_fraction": 0.76}, {"feature": "m0c1", "hit_fraction": 0.72}],
+        "object": [{"feature": "m0c1", "hit_fraction": 0.1}, {"feature": "m0c2", "hit_fraction": 0.0}]}}
+    assert feature_plots.drawn_features(none) == ([("m0c9", "gripper"), ("m0c1", "gripper")], False)
+    assert feature_plots.feature_index("m1c4", 32) == 36
+    with pytest.raises(ValueError):
+        feature_plots.feature_index("c4", 32)
+
+
+def test_findings_of_a_suite_of_one_seed_are_one_line_with_the_tables_folded(made, tmp_path):
+    with open(made[2]["index_html"], encoding="utf-8") as f:  # three seeds: the tables, not folded
+        decided = _section(f.read(), "findings")
+    assert 'class="undecided"' not in decided and "<details>" not in decided and "F1" in decided
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    for view in ("multiview", "fixed"):
+        for eval_view in ("multiview", "fixed"):
+            _eval(runs, out, f"eval/door/{view}/50demos/seed1/{eval_view}", "door", 5, demos=50, seed=1,
+                  eval_view=eval_view, videos=False, **_bc(view))
+    result = report.write_report(runs, out)
+    with open(result["index_html"], encoding="utf-8") as f:
+        section = _section(f.read(), "findings")
+    line = section[:section.index("<details>")]
+    assert line.count("<p") == 1 and "no verdict is possible with 1 seed per condition" in line
+    assert "at least 2 seeds" in line and "4 findings read" in line
+    folded = section[section.index("<details>"):]
+    assert "F1" in folded and "F4" in folded and folded.rstrip().endswith("</details>")
+
+
+def test_a_registered_section_appears_on_the_page(made, tmp_path, monkeypatch):
+    def eval_count(c):
+        """A made-up section: how many eval records the page is made from."""
+        return f"<p>{len(c.records)} eval records, {len(c.rows)} leaderboard rows</p>"
+
+    monkeypatch.setattr(page, "SECTIONS", [*page.SECTIONS, page.Section("counts", "Counts", eval_count)])
+    runs, _, first = made
+    result = report.write_report(runs, str(tmp_path / "out"))
+    with open(result["index_html"], encoding="utf-8") as f:
+        text = f.read()
+    n = len(records.load_records(runs, kind="eval"))
+    assert _h2(text)[-1] == "Counts" and '<a href="#counts">Counts</a>' in text
+    assert f"<p>{n} eval records, {len(first['leaderboard'])} leaderboard rows</p>" in _section(text, "counts")
+
+
+def test_a_section_without_a_body_is_left_out(made, tmp_path, monkeypatch):
+    monkeypatch.setattr(page, "SECTIONS", [page.Section("leaderboard", "Leaderboard", page.leaderboard_section),
+                                           page.Section("empty", "Empty", lambda c: None)])
+    result = report.write_report(made[0], str(tmp_path / "out"))
+    with open(result["index_html"], encoding="utf-8") as f:
+        text = f.read()
+    assert _h2(text) == ["Leaderboard"] and "#empty" not in text
+
+
+def _need_chromium():
+    """Chromium's path; without it the test fails under CI (MV_BENCH_CI=1) and is skipped elsewhere."""
+    exe = page_check.chromium_path()
+    if exe is None:
+        if os.environ.get("MV_BENCH_CI") == "1":
+            pytest.fail("Chromium not found, and MV_BENCH_CI=1: the page check must run in a browser under CI")
+        pytest.skip("no chromium")
+    return exe
+
+
 def test_screenshot_is_not_blank(made, tmp_path):
+    _need_chromium()
     runs, out, result = made
     png = page_check.screenshot(result["index_html"], str(tmp_path / "page.png"), width=1000, height=1400)
     with Image.open(png) as im:
@@ -342,3 +502,13 @@ def test_screenshot_without_chromium(monkeypatch, tmp_path):
     monkeypatch.setattr(page_check, "chromium_path", lambda: None)
     with pytest.raises(page_check.PageCheckError, match="Chromium not found"):
         page_check.screenshot(str(tmp_path / "x.html"), str(tmp_path / "x.png"))
+
+
+def test_without_chromium_the_page_check_fails_under_ci_and_is_skipped_elsewhere(monkeypatch):
+    monkeypatch.setattr(page_check, "chromium_path", lambda: None)
+    monkeypatch.setenv("MV_BENCH_CI", "1")
+    with pytest.raises(pytest.fail.Exception, match="MV_BENCH_CI=1"):
+        _need_chromium()
+    monkeypatch.delenv("MV_BENCH_CI")
+    with pytest.raises(pytest.skip.Exception):
+        _need_chromium()

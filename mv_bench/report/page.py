@@ -1,14 +1,21 @@
-"""The report's ``index.html``, from the same rows as its text files
-(:mod:`mv_bench.report.model`, cells from :mod:`mv_bench.report.text`)
-and the findings' section (:mod:`mv_bench.report.findings_render`): provenance, findings,
-the leaderboard, view-robustness and training tables, the plots, the rollout GIFs and the
-learned-feature analyses under ``<out>/features/``. Every link is relative to the page.
+"""The report's ``index.html``: its sections in the order of :data:`SECTIONS`, each from
+the same rows as the text files (:mod:`mv_bench.report.model`, cells from
+:mod:`mv_bench.report.text`): the leaderboard, the plots, view robustness, the findings
+(:mod:`mv_bench.report.findings_render`), training, the rollout GIFs, the learned-feature
+analyses under ``<out>/features/`` (:mod:`mv_bench.report.feature_section`) and the
+provenance. Every link is relative to the page.
+
+A section is a function of the page's :class:`Context` that returns the section's HTML
+body (or None to leave the section out) and one :class:`Section` line in
+:data:`SECTIONS`, which gives its anchor and heading.
 """
 from __future__ import annotations
 
-import glob
+import dataclasses
 import os
+from typing import Callable
 
+from mv_bench.report import feature_section as _feature_section
 from mv_bench.report import findings_render as _findings_render
 from mv_bench.report.markup import escape as _e
 from mv_bench.report.markup import href as _href
@@ -30,9 +37,9 @@ th{background:#f1f3f5}tr:nth-child(even) td{background:#fafafa}td.num{text-align
 figure{margin:1rem 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.85rem;color:#444}
 .gif{image-rendering:pixelated;width:128px;border:1px solid #ccc}.missing{color:#b00}
 details{margin:.6rem 0}summary{cursor:pointer;font-weight:600}code{background:#f1f3f5;padding:0 .2rem}
-pre.summary{white-space:pre-wrap;background:#f8f9fa;border:1px solid #ddd;padding:.5rem .7rem;font-size:.8rem}
+nav{font-size:.9rem;margin:.4rem 0 1rem}nav a{margin-right:.8rem}
 """
-_CSS += _findings_render.CSS
+_CSS += _findings_render.CSS + _feature_section.CSS
 
 
 def _policy_html(policy: str) -> str:
@@ -99,31 +106,6 @@ def _videos_html(records: list, out_dir: str) -> str:
     return "\n".join(blocks)
 
 
-def _features_html(out_dir: str) -> str:
-    """The learned-features section: each ``<out>/features/<name>/`` with its
-    ``summary.md`` as preformatted text (Markdown reads as plain text; the page does not
-    parse it), ``features.png`` shown and ``summary.json`` linked."""
-    folders = sorted(d for d in glob.glob(os.path.join(out_dir, "features", "*")) if os.path.isdir(d))
-    if not folders:
-        return '<p class="note">No feature analyses in <code>features/</code>.</p>'
-    blocks = []
-    for folder in folders:
-        name = os.path.basename(folder)
-        rel = os.path.relpath(folder, out_dir)
-        parts = [f"<h3>{_e(name)}</h3>"]
-        md = os.path.join(folder, "summary.md")
-        if os.path.isfile(md):
-            with open(md, encoding="utf-8", errors="replace") as f:
-                parts.append(f'<pre class="summary">{_e(f.read().rstrip())}</pre>')
-        if os.path.isfile(os.path.join(folder, "features.png")):
-            src = _href(os.path.join(rel, "features.png"))
-            parts.append(f'<figure><a href="{src}"><img src="{src}" alt="{_e(name)} features"></a></figure>')
-        if os.path.isfile(os.path.join(folder, "summary.json")):
-            parts.append(f'<p><a href="{_href(os.path.join(rel, "summary.json"))}">summary.json</a></p>')
-        blocks.append("\n".join(parts))
-    return "\n".join(blocks)
-
-
 def _leaderboard_html(rows: list, multi: bool) -> str:
     lead = ["Suite"] if multi else []
     body = [([_e(w["suite"])] if multi else []) + leaderboard_cells(w, _policy_html, _view_html, _e) for w in rows]
@@ -162,26 +144,121 @@ def _training_html(rows: list, multi: bool) -> str:
                        numeric={k + 2, k + 3, k + 4, k + 5, k + 8, k + 10})
 
 
-def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_dir: str,
-         trained: list = (), findings_html: str = "") -> str:
-    """The whole ``index.html`` (self-contained apart from the relative image/video links);
-    ``findings_html``: the Findings section's body (:func:`findings_render.section_html`)."""
-    multi = len(prov["suites"]) > 1
+@dataclasses.dataclass
+class Context:
+    """What the sections are made from: the eval ``records``, the leaderboard ``rows``, the
+    ``robust``-ness rows, the ``plots`` ((path, caption) pairs), the provenance ``prov``
+    (:func:`mv_bench.report.model.provenance`), the results folder ``out_dir`` the page is
+    written into, the ``trained`` rows, the ``findings`` model
+    (:func:`mv_bench.report.findings.findings`) and the ``features`` analyses
+    (:func:`mv_bench.report.feature_section.analyses`)."""
+
+    records: list
+    rows: list
+    robust: list
+    plots: list
+    prov: dict
+    out_dir: str
+    trained: list = ()
+    findings: list = ()
+    features: list = ()
+
+    @property
+    def multi(self) -> bool:
+        """Whether the tables need a Suite column."""
+        return len(self.prov["suites"]) > 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Section:
+    """One section of the page: its anchor ``key``, its ``title`` and the function of the
+    :class:`Context` that returns its body (HTML) or None (no section)."""
+
+    key: str
+    title: str
+    body: Callable
+
+
+def leaderboard_section(c: Context) -> str:
+    """The leaderboard table and its note."""
+    return (f'<p class="note">{_e(LEADERBOARD_NOTE)} Files: <a href="leaderboard.md">leaderboard.md</a>, '
+            f'<a href="leaderboard.csv">leaderboard.csv</a>.</p>\n{_leaderboard_html(c.rows, c.multi)}')
+
+
+def plots_section(c: Context) -> str:
+    """Every plot, linked to its file."""
+    figures = "\n".join(
+        f'<figure><a href="{_href(os.path.relpath(p, c.out_dir))}"><img src="{_href(os.path.relpath(p, c.out_dir))}" '
+        f'alt="{_e(cap)}"></a><figcaption>{_e(cap)}</figcaption></figure>' for p, cap in c.plots)
+    return figures or '<p class="note">No plots.</p>'
+
+
+def robustness_section(c: Context) -> str:
+    """The view-robustness table and its note."""
+    return (f'<p class="note">{_e(ROBUSTNESS_NOTE)}. {_e(HELDOUT_NOTE)} File: <a href="robustness.csv">'
+            f'robustness.csv</a>.</p>\n{_robustness_html(c.robust, c.multi)}')
+
+
+def findings_section(c: Context) -> str:
+    """The findings (:func:`mv_bench.report.findings_render.section_html`)."""
+    return _findings_render.section_html(list(c.findings)) if c.findings else '<p class="note">No findings computed.</p>'
+
+
+def training_section(c: Context) -> str:
+    """The training table and its note."""
+    return ('<p class="note">One row per trained policy: epochs run, each member\'s best epoch (early stopping keeps '
+            "its weights), the members' mean validation loss, where it trained and how long it took. File: "
+            f'<a href="training.csv">training.csv</a>.</p>\n{_training_html(list(c.trained), c.multi)}')
+
+
+def videos_section(c: Context) -> str:
+    """The rollout GIFs."""
+    return ('<p class="note">One success and one failure episode per policy seed and condition; the first seed\'s '
+            f"are shown.</p>\n{_videos_html(c.records, c.out_dir)}")
+
+
+def features_section(c: Context) -> str:
+    """The learned-feature analyses (:func:`mv_bench.report.feature_section.section_html`)."""
+    return _feature_section.section_html(list(c.features), c.out_dir)
+
+
+def provenance_section(c: Context) -> str:
+    """Which suites, records, dates, hardware, commits, code and versions made the page."""
+    prov = c.prov
     hardware = "<br>".join(_e(hardware_text(h) + (f" — {h['platform']}" if h.get("platform") else ""))
                            for h in prov["hardware"]) or "unknown"
     versions = "<br>".join(_e(", ".join(f"{k} {v}" for k, v in sorted(vs.items()))) for vs in prov["versions"])
-    commits = "<br>".join(f"<code>{_e(commit_text(c, d, short=False))}</code>" for c, d in prov["commits"])
-    prov_rows = [["Suites", _e(", ".join(prov["suites"]))], ["Eval records", _e(prov["records"])],
-                 ["Created", _e(f"{prov['first'] or 'unknown'} to {prov['last'] or 'unknown'} (UTC)")],
-                 ["Hardware", hardware], ["Git commit", commits],
-                 ["Code fingerprint", f"<code>{_e(code_text(prov['code']))}</code>"],
-                 ["Versions", versions or "unknown"]]
-    prov_table = "<table class=\"prov\"><tbody>" + "".join(
-        f"<tr><td>{a}</td><td>{b}</td></tr>" for a, b in prov_rows) + "</tbody></table>"
-    figures = "\n".join(
-        f'<figure><a href="{_href(os.path.relpath(p, out_dir))}"><img src="{_href(os.path.relpath(p, out_dir))}" '
-        f'alt="{_e(c)}"></a><figcaption>{_e(c)}</figcaption></figure>' for p, c in plots)
-    title = f"mv_bench report: {', '.join(prov['suites'])}"
+    commits = "<br>".join(f"<code>{_e(commit_text(cm, d, short=False))}</code>" for cm, d in prov["commits"])
+    rows = [["Suites", _e(", ".join(prov["suites"]))], ["Eval records", _e(prov["records"])],
+            ["Created", _e(f"{prov['first'] or 'unknown'} to {prov['last'] or 'unknown'} (UTC)")],
+            ["Hardware", hardware], ["Git commit", commits],
+            ["Code fingerprint", f"<code>{_e(code_text(prov['code']))}</code>"], ["Versions", versions or "unknown"]]
+    return '<table class="prov"><tbody>' + "".join(f"<tr><td>{a}</td><td>{b}</td></tr>" for a, b in rows) + \
+        "</tbody></table>"
+
+
+#: the page's sections, top to bottom
+SECTIONS = [
+    Section("leaderboard", "Leaderboard", leaderboard_section),
+    Section("plots", "Plots", plots_section),
+    Section("robustness", "View robustness", robustness_section),
+    Section("findings", "Findings", findings_section),
+    Section("training", "Training", training_section),
+    Section("videos", "Rollout videos", videos_section),
+    Section("features", "Learned features", features_section),
+    Section("provenance", "Provenance", provenance_section),
+]
+
+
+def page(context: Context) -> str:
+    """The whole ``index.html`` (self-contained apart from the relative image/video links):
+    a title, a line of links to the sections, then each section of :data:`SECTIONS` whose
+    body is not None, as ``<section id=KEY><h2>TITLE</h2>BODY</section>``."""
+    made = [(s, s.body(context)) for s in SECTIONS]
+    made = [(s, body) for s, body in made if body is not None]
+    nav = " ".join(f'<a href="#{_e(s.key)}">{_e(s.title)}</a>' for s, _ in made)
+    body = "\n".join(f'<section id="{_e(s.key)}">\n<h2>{_e(s.title)}</h2>\n{b}\n</section>' for s, b in made)
+    title = f"mv_bench report: {', '.join(context.prov['suites'])}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{_e(title)}</title><style>{_CSS}</style></head>
@@ -190,31 +267,10 @@ def page(records: list, rows: list, robust: list, plots: list, prov: dict, out_d
 <p class="note">Multiview vs fixed-view behavioural cloning, after Ablett et al., "Seeing All the Angles" (IROS 2021).
 π<sub>m</sub> / π<sub>f</sub>: policies trained on multiview / fixed-view demos; T<sub>m</sub> / T<sub>f</sub>:
 evaluated in the multiview / fixed-view task.</p>
-<h2>Provenance</h2>
-{prov_table}
-<h2>Findings</h2>
-{findings_html or '<p class="note">No findings computed.</p>'}
-<h2>Leaderboard</h2>
-<p class="note">{_e(LEADERBOARD_NOTE)} Files: <a href="leaderboard.md">leaderboard.md</a>,
-<a href="leaderboard.csv">leaderboard.csv</a>.</p>
-{_leaderboard_html(rows, multi)}
-<h2>View robustness</h2>
-<p class="note">{_e(ROBUSTNESS_NOTE)}. {_e(HELDOUT_NOTE)} File: <a href="robustness.csv">robustness.csv</a>.</p>
-{_robustness_html(robust, multi)}
-<h2>Training</h2>
-<p class="note">One row per trained policy: epochs run, each member's best epoch (early stopping keeps its
-weights), the members' mean validation loss, where it trained and how long it took. File:
-<a href="training.csv">training.csv</a>.</p>
-{_training_html(list(trained), multi)}
-<h2>Plots</h2>
-{figures or '<p class="note">No plots.</p>'}
-<h2>Rollout videos</h2>
-<p class="note">One success and one failure episode per policy seed and condition; the first seed's are shown.</p>
-{_videos_html(records, out_dir)}
-<h2>Learned features</h2>
-{_features_html(out_dir)}
+<nav>{nav}</nav>
+{body}
 </body></html>
 """
 
 
-__all__ = ["page"]
+__all__ = ["Context", "Section", "SECTIONS", "page"]

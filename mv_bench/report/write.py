@@ -15,10 +15,13 @@ Output, in ``--out``::
     training.csv          one row per trained policy (the ``train`` records): epochs, best
                           epochs, early stop, validation loss, device, wall time
     plots/*.png           per task: success vs demos (Fig. 6 style), OOD success vs yaw (Fig. 9)
-    index.html            all of it on one page, with the rollout GIFs and any learned-feature
-                          analyses found in ``<out>/features/*/`` (features.png shown, summary.md
-                          as preformatted text, summary.json linked); every link is relative, so
-                          the folder can be copied
+    plots/features-*.png  per learned-feature analysis found in ``<out>/features/*/`` with a
+                          ``keypoints.npz``: its keypoints drawn on the recorded camera frames
+    index.html            all of it on one page, the leaderboard and plots first, with the rollout
+                          GIFs and the learned-feature analyses (their summary.json as tables,
+                          the keypoint picture and features.png shown); every link is relative,
+                          so the folder can be copied, and no path of the machine a run was
+                          made on is shown
 
 Statistics. A *seed* is one trained policy (records with the same ``seed``; an outside
 policy's null seed counts as one). A seed's success rate is its successes over its
@@ -49,7 +52,10 @@ Modules (in mv_bench.report), each of the outputs rendered from one row model:
     model           the rows and their statistics (the rules above)
     text            the tables' headers, notes and cells; leaderboard.md; the CSV files
     plots           plots/*.png
-    page            index.html: the same tables in HTML, plots, videos, feature analyses
+    page            index.html: its sections, one function and one registry line each
+                    (page.SECTIONS): the same tables in HTML, plots, findings, videos
+    feature_section the learned-feature analyses' part of the page; feature_plots: their
+                    keypoint pictures
     findings        F1-F4; findings_render: findings.md and the page's Findings section
     heldout         interpolation / extrapolation scores, the held-out questions H1 and H2;
                     heldout_plot: their plot
@@ -60,14 +66,16 @@ from __future__ import annotations
 import os
 import sys
 
-from mv_bench.report import findings as _findings
 from mv_bench.harness.records import RecordError, load_records
 from mv_bench.provenance import code_identity, commit_text
+from mv_bench.report import feature_plots as _feature_plots
+from mv_bench.report import feature_section as _feature_section
+from mv_bench.report import findings as _findings
 from mv_bench.report import findings_render as _findings_render
 from mv_bench.report import heldout as _heldout
 from mv_bench.report.model import (LEADERBOARD_FIELDS, ROBUSTNESS_FIELDS, TRAINING_FIELDS, check, label, leaderboard,
                                    ood_curves, provenance, robustness, training, wilson_interval)
-from mv_bench.report.page import page
+from mv_bench.report.page import Context, page
 from mv_bench.report.plots import make_plots
 from mv_bench.report.text import markdown, write_csv
 from mv_bench.report.vocabulary import POLICY_NAMES, VIEW_NAMES
@@ -111,7 +119,8 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     markdown text), the paths ``leaderboard_md_path``, ``leaderboard_csv``,
     ``robustness_csv``, ``training_csv``, ``index_html`` and ``plots`` (list), and the rows
     ``leaderboard``, ``robustness`` and ``training``; ``findings`` (the model of
-    :func:`mv_bench.report.findings.findings`) and ``findings_md`` (its path). Raises
+    :func:`mv_bench.report.findings.findings`) and ``findings_md`` (its path);
+    ``feature_plots``, the keypoint pictures' paths. Raises
     :class:`ReportError` with no eval records, :class:`RecordError` for a file that is not
     a usable record, OSError when ``out_dir`` cannot be written."""
     everything = load_records(runs_dir, suite=suite)
@@ -141,12 +150,16 @@ def write_report(runs_dir: str = "results/runs", out_dir: str = "results", suite
     for sf in found:
         sf.findings += _heldout.questions({k: c for k, c in curves.items() if k[0] == sf.suite})
     findings_path = _write(os.path.join(out_dir, "findings.md"), _findings_render.markdown(found))
+    features = _feature_section.analyses(out_dir)
+    for analysis in features:
+        analysis.picture = _feature_plots.keypoint_plot(os.path.join(out_dir, "plots"), analysis)
     index = _write(os.path.join(out_dir, "index.html"),
-                   page(records, rows, robust, plots, prov, out_dir, trained, _findings_render.section_html(found)))
+                   page(Context(records, rows, robust, plots, prov, out_dir, trained, found, features)))
     return {"leaderboard_md": text, "leaderboard_md_path": md_path, "leaderboard_csv": csv_path,
             "robustness_csv": robust_path, "training_csv": training_path, "index_html": index,
             "plots": [p for p, _ in plots], "leaderboard": rows, "robustness": robust, "training": trained,
-            "findings": found, "findings_md": findings_path}
+            "findings": found, "findings_md": findings_path,
+            "feature_plots": [a.picture[0] for a in features if a.picture is not None]}
 
 
 def add_arguments(parser) -> None:
