@@ -416,7 +416,10 @@ def test_feature_analysis_as_tables_and_keypoint_pictures_without_the_machine_s_
     (picture,) = result["feature_plots"]
     assert picture == os.path.join(out, "plots", "features-door_ssam-keypoints.png")
     assert 'src="plots/features-door_ssam-keypoints.png"' in section
-    assert "three features most often on the gripper and on the object; π_m: its selected features" in section
+    # a feature qualifies, so the analysis's own figure draws keypoints and is shown, not folded away
+    assert 'src="features/door_ssam/features.png"' in section and "draws no keypoints" not in section
+    assert "(π_f: no feature qualifies; its (up to) three features most often on the gripper and on the object; "\
+           "π_m: its selected features)" in section
     with Image.open(picture) as im:
         rgb = np.asarray(im.convert("RGB")).astype(int)
     # the drawn keypoints: π_m's gripper feature in the first blue, π_f's m0c1 too, on black frames

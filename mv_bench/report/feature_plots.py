@@ -119,11 +119,13 @@ def keypoint_plot(plots_dir: str, analysis) -> tuple | None:
 
 
 def _caption(name: str, chosen: list) -> str:
-    """The picture's caption: what is drawn for each policy."""
-    parts = [f"{policy_name(POLICY_OF_KEY.get(key, key))}: "
-             + ("its selected features" if qualifying else "no feature qualifies; its (up to) three features most "
-                                                           "often on the gripper and on the object")
-             for key, qualifying in chosen]
+    """The picture's caption: what is drawn for each policy (policies drawn alike named together)."""
+    drawn = {}
+    for key, qualifying in chosen:
+        what = ("its selected features" if qualifying else
+                "no feature qualifies; its (up to) three features most often on the gripper and on the object")
+        drawn.setdefault(what, []).append(policy_name(POLICY_OF_KEY.get(key, key)))
+    parts = [f"{' and '.join(names)}: {what}" for what, names in drawn.items()]
     return (f"{name}: each episode's first recorded base-camera frame with the drawn features' keypoints at every "
             f"recorded step of that episode ({'; '.join(parts)}). Filled: the keypoint is on the feature's label; "
             "x: it is not.")

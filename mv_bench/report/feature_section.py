@@ -156,10 +156,13 @@ def _analysis_html(a: Analysis, out_dir: str) -> str:
     else:
         parts.append('<p class="note">No analysis summary (summary.json with its policies) in this folder.</p>')
     if os.path.isfile(os.path.join(a.folder, "features.png")):
-        parts.append(_figure(os.path.join(rel, "features.png"), f"{a.name} features",
-                             "The analysis's figure (features.png): per policy, each episode's first recorded frame "
-                             "with the selected features' keypoints, all their on-label points in one view, and "
-                             "their 2σ ellipsoids in 3D (empty where no feature qualifies)."))
+        figure = _figure(os.path.join(rel, "features.png"), f"{a.name} features",
+                         "The analysis's figure (features.png): per policy, each episode's first recorded frame with "
+                         "the selected features' keypoints, all their on-label points in one view, and their 2σ "
+                         "ellipsoids in 3D (empty where no feature qualifies).")
+        none = a.summary is not None and not any(p.get("selected") for p in a.summary["policies"].values())
+        parts.append(f"<details><summary>The analysis's figure (features.png): no feature qualifies, so it draws no "
+                     f"keypoints</summary>{figure}</details>" if none else figure)
     links = [f'<a href="{_href(os.path.join(rel, n))}">{_e(n)}</a>' for n in ("summary.json", "summary.md",
                                                                                KEYPOINTS_FILE)
              if os.path.isfile(os.path.join(a.folder, n))]
