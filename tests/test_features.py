@@ -556,9 +556,14 @@ def run_cli(*argv):
 
 
 def check_outputs(out, episodes, steps, members=(2, 1)):
-    assert sorted(os.listdir(out)) == ["features.png", "summary.json", "summary.md"]
+    assert sorted(os.listdir(out)) == ["features.png", "keypoints.npz", "summary.json", "summary.md"]
     with open(os.path.join(out, "summary.json")) as f:
         summary = json.load(f)
+    keypoints = FF.load_keypoints(os.path.join(out, FF.FILENAME))
+    for key, n in zip(("pi_m", "pi_f"), members):
+        kp = keypoints[key]
+        assert len(kp["images"]) == episodes and kp["pixels"].shape == (episodes * steps, 32 * n, 2)
+        assert kp["labels"].shape == kp["flat"].shape == (episodes * steps, 32 * n) and int(kp["channels"]) == 32
     assert summary["task"] == "door" and summary["episodes"] == episodes and summary["steps"] == steps
     assert summary["seeds"] == list(range(summary["seeds"][0], summary["seeds"][0] + episodes))
     for key, n in zip(("pi_m", "pi_f"), members):
