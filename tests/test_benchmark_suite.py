@@ -13,7 +13,8 @@ from mv_bench import provenance
 from mv_bench.harness import records
 from mv_bench.harness import backends, runner
 from mv_bench.harness.jobs import Paths, train_device
-from mv_bench.harness.runner import GpuPool, RunError, plan, schedule, visible_gpus
+from mv_bench.harness.gpus import GpuPool, local_gpu_ids, visible_gpus
+from mv_bench.harness.runner import RunError, plan, schedule
 from mv_bench.harness.suite import SuiteError, count_jobs, expand, load_suite
 from mv_bench.robots.placement import MULTIVIEW_YAW_BOUNDS, STACK_YAW_BOUNDS
 
@@ -274,7 +275,7 @@ def test_visible_gpus_follow_cuda_visible_devices():
     assert visible_gpus({"CUDA_VISIBLE_DEVICES": "2,3"}) == ["2", "3"]
     assert visible_gpus({"CUDA_VISIBLE_DEVICES": ""}) == []
     assert visible_gpus({"CUDA_VISIBLE_DEVICES": "-1"}) == []
-    assert runner.local_gpu_ids(0) == []
+    assert local_gpu_ids(0) == []
 
 
 class FakeBackend:

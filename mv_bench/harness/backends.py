@@ -1,6 +1,6 @@
 """Where ``mv-bench run`` runs its jobs: ``submit(job, gpu)`` -> a
 ``concurrent.futures.Future`` of the job's record path; ``gpu`` is the
-:class:`~mv_bench.harness.runner.GpuPool` index the scheduler gave the job (None: no GPU).
+:class:`~mv_bench.harness.gpus.GpuPool` index the scheduler gave the job (None: no GPU).
 
 * :class:`LocalBackend`: each job in a fresh Python process (``python -m
   mv_bench.harness.runner --job ...``), which writes its record and its log.

@@ -57,13 +57,13 @@ import json
 import os
 import re
 import shlex
-import subprocess
 import sys
 import time
 
 from mv_bench import provenance
 from mv_bench.harness import lock, records, staging, storage
 from mv_bench.harness.backends import LocalBackend, RayBackend, RunError
+from mv_bench.harness.gpus import GpuPool, check_gpus, local_gpu_ids
 from mv_bench.harness.jobs import Paths, execute, prepare_process, train_progress
 from mv_bench.harness.records import KINDS
 from mv_bench.harness.suite import Job, SuiteError, count_jobs, expand, load_suite
@@ -167,49 +167,6 @@ def supersede(stale: dict, paths: Paths) -> list:
         if folder not in folders:
             folders.append(folder)
     return folders
-
-
-# --------------------------------------------------------------------------------------
-# GPUs
-# --------------------------------------------------------------------------------------
-def visible_gpus(environ=None) -> list:
-    """The CUDA devices this process may use, as ``CUDA_VISIBLE_DEVICES`` entries: that
-    variable's entries where it is set, else one per GPU ``nvidia-smi -L`` lists, else
-    none. (No CUDA context is made: the runner itself never uses a GPU.)"""
-    environ = os.environ if environ is None else environ
-    if "CUDA_VISIBLE_DEVICES" in environ:
-        return [d.strip() for d in environ["CUDA_VISIBLE_DEVICES"].split(",") if d.strip() and d.strip() != "-1"]
-    try:
-        out = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=30).stdout
-    except (OSError, subprocess.SubprocessError):
-        return []
-    return [str(i) for i, line in enumerate(l for l in out.splitlines() if l.startswith("GPU "))]
-
-
-class GpuPool:
-    """Shares of ``count`` GPUs, handed out to jobs: :meth:`take` gives a job with share
-    ``g`` (0 < g <= 1) the index of the GPU with the most left (the lowest index among
-    equals), or None when no GPU has ``g`` left; :meth:`give` returns it. Shares are
-    counted in thousandths, so that four quarters fill a GPU exactly."""
-
-    UNIT = 1000
-
-    def __init__(self, count: int):
-        self.free = [self.UNIT] * int(count)
-
-    def _units(self, share: float) -> int:
-        return round(share * self.UNIT)
-
-    def take(self, share: float):
-        need = self._units(share)
-        if not self.free or max(self.free) < need:
-            return None
-        index = max(range(len(self.free)), key=lambda i: (self.free[i], -i))
-        self.free[index] -= need
-        return index
-
-    def give(self, index: int, share: float) -> None:
-        self.free[index] += self._units(share)
 
 
 # --------------------------------------------------------------------------------------
@@ -393,7 +350,7 @@ def _run(args, held: contextlib.ExitStack, write_report) -> int:
             staging.upload_inputs(store, todo)
         gpu_ids = local_gpu_ids(args.gpus) if args.backend == "local" else []
         if args.backend == "local":
-            _check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
+            check_gpus(todo, len(gpu_ids), "this machine (the local backend)")
     except (SuiteError, RunError, records.RecordError, storage.StorageError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
@@ -415,17 +372,7 @@ def _run(args, held: contextlib.ExitStack, write_report) -> int:
             return 2
         print(f"{PROG}: {len(stale)} stale record{'s' if len(stale) != 1 else ''} moved to {', '.join(moved)}")
     try:
-        if args.backend == "local":
-            backend, gpus = LocalBackend(paths, args.resume, cpus, gpu_ids, storage=getattr(args, "storage", None)), len(gpu_ids)
-        else:
-            backend = RayBackend(paths, args.resume, args.address, cpus, args.gpus,
-                                 storage=getattr(args, "storage", None))
-            gpus = backend.gpu_count()
-            try:
-                _check_gpus(todo, gpus, "the Ray cluster")
-            except RunError:
-                backend.shutdown()
-                raise
+        backend, gpus = _start_backend(args, paths, cpus, gpu_ids, todo)
     except RunError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
@@ -440,35 +387,38 @@ def _run(args, held: contextlib.ExitStack, write_report) -> int:
     if write_report is not None:
         report = write_report(paths.runs, paths.results, suite=suite.name)
         print(report["leaderboard_md"])
-    elapsed = time.perf_counter() - start
-    print(f"{PROG}: suite {suite.name}: {len(outcome['done'])} jobs run, {len(finished)} skipped (finished before), "
-          f"{len(outcome['failed'])} failed, {len(outcome['skipped'])} not run (a dependency failed) in "
-          f"{elapsed / 60:.1f} min; records in {os.path.join(paths.runs, suite.name)}"
-          + ("" if write_report is None else f"; report {os.path.join(paths.results, 'index.html')}"))
-    for job_id, message in outcome["failed"].items():
-        print(f"{PROG}: failed: {message}", file=sys.stderr)
+    _print_outcome(suite.name, outcome, len(finished), paths, time.perf_counter() - start, write_report is not None)
     return 1 if outcome["failed"] or outcome["skipped"] else 0
+
+
+def _start_backend(args, paths: Paths, cpus: int, gpu_ids: list, todo: list):
+    """(the backend the run's jobs go to, the number of GPUs it has); RunError when the
+    jobs' GPU shares do not fit on a Ray cluster's GPUs."""
+    storage = getattr(args, "storage", None)
+    if args.backend == "local":
+        return LocalBackend(paths, args.resume, cpus, gpu_ids, storage=storage), len(gpu_ids)
+    backend = RayBackend(paths, args.resume, args.address, cpus, args.gpus, storage=storage)
+    try:
+        check_gpus(todo, backend.gpu_count(), "the Ray cluster")
+    except RunError:
+        backend.shutdown()
+        raise
+    return backend, backend.gpu_count()
+
+
+def _print_outcome(suite: str, outcome: dict, skipped: int, paths: Paths, seconds: float, reported: bool) -> None:
+    """The run's last line (jobs run, skipped, failed, not run; minutes; where the records
+    and report are), then one line on stderr per failed job."""
+    print(f"{PROG}: suite {suite}: {len(outcome['done'])} jobs run, {skipped} skipped (finished before), "
+          f"{len(outcome['failed'])} failed, {len(outcome['skipped'])} not run (a dependency failed) in "
+          f"{seconds / 60:.1f} min; records in {os.path.join(paths.runs, suite)}"
+          + (f"; report {os.path.join(paths.results, 'index.html')}" if reported else ""))
+    for message in outcome["failed"].values():
+        print(f"{PROG}: failed: {message}", file=sys.stderr)
 
 
 def _took_over(folder: str, holder: dict) -> None:
     print(f"{PROG}: note: {folder} was locked by a run that is gone (pid {holder['pid']}); taking it over")
-
-
-def local_gpu_ids(requested: int | None) -> list:
-    """The ``CUDA_VISIBLE_DEVICES`` entries the local backend hands out: the visible GPUs
-    (:func:`visible_gpus`), or the first ``requested`` of them (``--gpus``; where more are
-    asked for than are seen, devices 0 to requested - 1)."""
-    seen = visible_gpus()
-    if requested is None:
-        return seen
-    return seen[:requested] if requested <= len(seen) else [str(i) for i in range(requested)]
-
-
-def _check_gpus(todo: list, gpus: int, where: str) -> None:
-    share = max((job.gpus for job in todo), default=0)
-    if share > 0 and gpus < 1:
-        raise RunError(f"train.gpus is {share:g} but {where} has no CUDA GPU; set train.gpus to 0 to train on the "
-                       f"CPU, or run where there are GPUs")
 
 
 def _job_main(argv=None) -> int:
