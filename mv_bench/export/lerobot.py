@@ -54,16 +54,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from mv_bench.export import lerobot_meta as M
 from mv_bench.export import stats as S
+from mv_bench.export.lerobot_meta import DATA_FILE_MB, VIDEO_FILE_MB
 from mv_bench.export.video import RGB_ROUND_TRIP_ERROR, VideoWriter, probe
 
-CODEBASE_VERSION = "v3.0"
-CHUNKS_SIZE = 1000
-DATA_FILE_MB = 100
-VIDEO_FILE_MB = 200
-DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 
 IMAGE_KEY = "observation.images.basecam"
 DEPTH_KEY = "observation.depth.basecam"
@@ -211,43 +206,6 @@ def _frame_table(schema, columns: dict):
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
-class _Rolling:
-    """Chunk/file indices of a sequence of files that roll over at ``limit_mb``."""
-
-    def __init__(self, limit_mb: float):
-        self.limit = int(limit_mb * 1024 * 1024)
-        self.chunk, self.file = 0, 0
-
-    def advance(self):
-        self.file += 1
-        if self.file >= CHUNKS_SIZE:
-            self.chunk, self.file = self.chunk + 1, 0
-
-
-def _write_tasks(path: str, tasks: list) -> None:
-    """``meta/tasks.parquet`` as pandas writes a frame indexed by ``task`` (LeRobot reads it
-    with pandas), without needing pandas."""
-    pandas_meta = {
-        "index_columns": ["task"],
-        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object",
-                            "metadata": {"encoding": "UTF-8"}}],
-        "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
-                     "numpy_type": "int64", "metadata": None},
-                    {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object",
-                     "metadata": None}],
-        "creator": {"library": "pyarrow", "version": pa.__version__},
-        "pandas_version": "2.2.3",
-    }
-    table = pa.table({"task_index": pa.array(range(len(tasks)), type=pa.int64()), "task": pa.array(tasks)})
-    pq.write_table(table.replace_schema_metadata({"pandas": json.dumps(pandas_meta)}), path)
-
-
-def _world_from_base(base_pose) -> np.ndarray:
-    x, y, z, yaw = (float(v) for v in base_pose[:4])
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1]], dtype=np.float64)
-
-
 def export_lerobot(dataset: str, out: str, repo_id: str | None = None, progress: bool = True) -> dict:
     """Write ``dataset`` (an mv_bench HDF5 file) as a LeRobot v3.0 dataset in the new
     folder ``out``. Returns a summary: ``episodes``, ``frames``, ``out``, ``repo_id``."""
@@ -277,22 +235,11 @@ def export_lerobot(dataset: str, out: str, repo_id: str | None = None, progress:
     return summary
 
 
-def _export(f, demos, env_args, mv_meta, root, progress) -> dict:
-    camera = mv_meta.get("camera", {})
-    env_kwargs = env_args.get("env_kwargs", {})
-    fps = int(env_kwargs.get("control_freq", 10))
-    first = f["data"][demos[0]]
-    image_shape = first["obs/basecam_image"].shape[1:]
-    depth_shape = first["obs/basecam_depth"].shape[1:]
-    action_dim = first["actions"].shape[1]
-    features = _features(fps, image_shape, depth_shape, action_dim)
-    schema = _data_schema(features)
-    task = INSTRUCTIONS.get(env_args.get("env_name"), f"complete the {mv_meta.get('task', 'task')} task")
-
-    lows, highs, lengths = _ranges(f, demos)
-    total = sum(lengths)
-    depth_far = float(camera.get("depth_far", 1.0))
-    running = {
+def _running_stats(lows: dict, highs: dict, lengths: list, fps: int, depth_far: float) -> dict:
+    """The dataset's statistics accumulators, one per feature, over the value ranges of
+    :func:`_ranges` (histogram bounds; ``depth_far`` metres for depth)."""
+    total, n = sum(lengths), len(lengths)
+    return {
         IMAGE_KEY: S.RunningStats(None, None, integers=True),
         DEPTH_KEY: S.RunningStats([0.0], [depth_far]),
         STATE_KEY: S.RunningStats(lows[STATE_KEY], highs[STATE_KEY]),
@@ -302,116 +249,126 @@ def _export(f, demos, env_args, mv_meta, root, progress) -> dict:
         "next.success": S.RunningStats([0.0], [1.0], bins=2),
         "timestamp": S.RunningStats([0.0], [max(lengths) / fps]),
         "frame_index": S.RunningStats([0.0], [float(max(lengths))], bins=max(lengths)),
-        "episode_index": S.RunningStats([0.0], [float(len(demos))], bins=len(demos)),
+        "episode_index": S.RunningStats([0.0], [float(n)], bins=n),
         "index": S.RunningStats([0.0], [float(total)], bins=min(total, 1 << 16)),
         "task_index": S.RunningStats([0.0], [1.0], bins=1),
     }
 
-    data_files, video_files = _Rolling(DATA_FILE_MB), _Rolling(VIDEO_FILE_MB)  # read here: tests lower them
-    writer = video = None
-    episodes_writer = _EpisodeRows(os.path.join(root, EPISODES_PATH))
+
+def _episode_columns(demo, T: int, fps: int, episode_index: int, index: int) -> dict:
+    """Episode ``episode_index``'s per-frame columns (every feature but the video), its
+    first frame being the dataset's frame ``index``."""
+    dones = demo["dones"][:].astype(bool) if "dones" in demo else np.arange(T) == T - 1
+    return {
+        DEPTH_KEY: demo["obs/basecam_depth"][:].astype(np.float32, copy=False),
+        STATE_KEY: _state(demo),
+        ACTION_KEY: demo["actions"][:].astype(np.float32),
+        "next.reward": demo["rewards"][:].astype(np.float32),
+        "next.done": dones,
+        "next.success": np.arange(T) == T - 1,
+        "timestamp": (np.arange(T) / fps).astype(np.float32),
+        "frame_index": np.arange(T, dtype=np.int64),
+        "episode_index": np.full(T, episode_index, dtype=np.int64),
+        "index": np.arange(index, index + T, dtype=np.int64),
+        "task_index": np.zeros(T, dtype=np.int64),
+    }
+
+
+def _episode_stats(images, columns: dict, T: int, depth_far: float, running: dict) -> dict:
+    """The episode's statistics per feature (images and depth from per-episode histograms),
+    each merged into the dataset's accumulators ``running``."""
+    image_stats, depth_stats = S.RunningStats(None, None, integers=True), S.RunningStats([0.0], [depth_far])
+    image_stats.update(images.reshape(-1, images.shape[-1]))
+    depth = columns[DEPTH_KEY]
+    depth_stats.update(depth.reshape(-1, depth.shape[-1]))
+    per_episode = {IMAGE_KEY: S.as_image_stats(image_stats.result(), 255.0),
+                   DEPTH_KEY: S.as_image_stats(depth_stats.result())}
+    per_episode[IMAGE_KEY]["count"] = per_episode[DEPTH_KEY]["count"] = np.array([T])
+    running[IMAGE_KEY].merge(image_stats)
+    running[DEPTH_KEY].merge(depth_stats)
+    for key, value in columns.items():
+        if key != DEPTH_KEY:
+            rows = value.reshape(T, -1).astype(np.float64)
+            running[key].update(rows)
+            per_episode[key] = S.exact_stats(rows)
+    return per_episode
+
+
+class _Files:
+    """The data parquet and video files being written, each rolling over to the next file
+    past its size (:data:`DATA_FILE_MB`, :data:`VIDEO_FILE_MB`, read when made: tests
+    lower them)."""
+
+    def __init__(self, root: str, schema, fps: int, image_shape):
+        self.root, self.schema, self.fps, self.image_shape = root, schema, fps, image_shape
+        self.rolling = {"data": M.Rolling(DATA_FILE_MB), "video": M.Rolling(VIDEO_FILE_MB)}
+        self.writer = self.video = None
+
+    def write_data(self, columns: dict) -> None:
+        """The episode's frames as one row group, in a new file past the size limit."""
+        data = self.rolling["data"]
+        if self.writer is not None and os.path.getsize(self.writer.where) >= data.limit:
+            self.writer.close()
+            self.writer = None
+            data.advance()
+        if self.writer is None:
+            path = os.path.join(self.root, M.DATA_PATH.format(chunk_index=data.chunk, file_index=data.file))
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            self.writer = pq.ParquetWriter(path, self.schema, use_dictionary=False, compression="zstd")
+        self.writer.write_table(_frame_table(self.schema, columns))
+
+    def write_video(self, images) -> float:
+        """The episode's frames after the file's earlier ones; returns their first timestamp (s)."""
+        video = self.rolling["video"]
+        if self.video is not None and self.video.size_bytes() >= video.limit:
+            self.video.close()
+            self.video = None
+            video.advance()
+        if self.video is None:
+            path = os.path.join(self.root, M.VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=video.chunk,
+                                                              file_index=video.file))
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            self.video = VideoWriter(path, self.fps, self.image_shape[1], self.image_shape[0])
+        return self.video.append(images)
+
+    def close(self) -> None:
+        for handle in (self.writer, self.video):
+            if handle is not None:
+                handle.close()
+
+
+def _export(f, demos, env_args, mv_meta, root, progress) -> dict:
+    camera = mv_meta.get("camera", {})
+    env_kwargs = env_args.get("env_kwargs", {})
+    fps = int(env_kwargs.get("control_freq", 10))
+    first = f["data"][demos[0]]
+    image_shape = first["obs/basecam_image"].shape[1:]
+    features = _features(fps, image_shape, first["obs/basecam_depth"].shape[1:], first["actions"].shape[1])
+    task = INSTRUCTIONS.get(env_args.get("env_name"), f"complete the {mv_meta.get('task', 'task')} task")
+    lows, highs, lengths = _ranges(f, demos)
+    total = sum(lengths)
+    depth_far = float(camera.get("depth_far", 1.0))
+    running = _running_stats(lows, highs, lengths, fps, depth_far)
+    files = _Files(root, _data_schema(features), fps, image_shape)
+    episodes = M.EpisodeRows(os.path.join(root, M.EPISODES_PATH))
     index = 0
-    K = camera.get("intrinsics")
-    T_base_camera = np.asarray(camera.get("T_base_camera", np.eye(4)), dtype=np.float64)
     try:
         for episode_index, name in enumerate(tqdm(demos, desc="export lerobot", unit="episode",
                                                   disable=not progress)):
-            demo = f["data"][name]
-            T = lengths[episode_index]
+            demo, T = f["data"][name], lengths[episode_index]
             images = demo["obs/basecam_image"][:]
-            depth = demo["obs/basecam_depth"][:]
-            dones = demo["dones"][:].astype(bool) if "dones" in demo else np.arange(T) == T - 1
-            columns = {
-                DEPTH_KEY: depth.astype(np.float32, copy=False),
-                STATE_KEY: _state(demo),
-                ACTION_KEY: demo["actions"][:].astype(np.float32),
-                "next.reward": demo["rewards"][:].astype(np.float32),
-                "next.done": dones,
-                "next.success": np.arange(T) == T - 1,
-                "timestamp": (np.arange(T) / fps).astype(np.float32),
-                "frame_index": np.arange(T, dtype=np.int64),
-                "episode_index": np.full(T, episode_index, dtype=np.int64),
-                "index": np.arange(index, index + T, dtype=np.int64),
-                "task_index": np.zeros(T, dtype=np.int64),
-            }
-            # data: one row group per episode, a new file past the size limit
-            if writer is not None and os.path.getsize(writer.where) >= data_files.limit:
-                writer.close()
-                writer = None
-                data_files.advance()
-            if writer is None:
-                path = os.path.join(root, DATA_PATH.format(chunk_index=data_files.chunk, file_index=data_files.file))
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                writer = pq.ParquetWriter(path, schema, use_dictionary=False, compression="zstd")
-            writer.write_table(_frame_table(schema, columns))
-            # video: the episode's frames after the file's earlier ones
-            if video is not None and video.size_bytes() >= video_files.limit:
-                video.close()
-                video = None
-                video_files.advance()
-            if video is None:
-                path = os.path.join(root, VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=video_files.chunk,
-                                                            file_index=video_files.file))
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                video = VideoWriter(path, fps, image_shape[1], image_shape[0])
-            start = video.append(images)
-
-            # images and depth: per-episode histograms, merged into the dataset's
-            image_stats, depth_stats = S.RunningStats(None, None, integers=True), S.RunningStats([0.0], [depth_far])
-            image_stats.update(images.reshape(-1, images.shape[-1]))
-            depth_stats.update(depth.reshape(-1, depth.shape[-1]))
-            per_episode = {IMAGE_KEY: S.as_image_stats(image_stats.result(), 255.0),
-                           DEPTH_KEY: S.as_image_stats(depth_stats.result())}
-            per_episode[IMAGE_KEY]["count"] = per_episode[DEPTH_KEY]["count"] = np.array([T])
-            running[IMAGE_KEY].merge(image_stats)
-            running[DEPTH_KEY].merge(depth_stats)
-            for key, value in columns.items():
-                if key == DEPTH_KEY:
-                    continue
-                rows = value.reshape(T, -1).astype(np.float64)
-                running[key].update(rows)
-                per_episode[key] = S.exact_stats(rows)
-
-            row = {
-                "episode_index": episode_index,
-                "tasks": [task],
-                "length": T,
-                "data/chunk_index": data_files.chunk,
-                "data/file_index": data_files.file,
-                "dataset_from_index": index,
-                "dataset_to_index": index + T,
-                f"videos/{IMAGE_KEY}/chunk_index": video_files.chunk,
-                f"videos/{IMAGE_KEY}/file_index": video_files.file,
-                f"videos/{IMAGE_KEY}/from_timestamp": start,
-                f"videos/{IMAGE_KEY}/to_timestamp": start + T / fps,
-                "meta/episodes/chunk_index": 0,
-                "meta/episodes/file_index": 0,
-            }
-            for key, st in per_episode.items():
-                for stat, value in S.to_json(st).items():
-                    row[f"stats/{key}/{stat}"] = value
-            base_pose = np.asarray(demo.attrs.get("base_pose", np.zeros(4)), dtype=np.float64)
-            row.update({
-                "mv_bench/demo": name,
-                "mv_bench/seed": int(demo.attrs.get("seed", -1)),
-                "mv_bench/base_pose": base_pose.tolist(),
-                "mv_bench/camera_intrinsics": np.asarray(K, dtype=np.float64).reshape(-1).tolist() if K else [],
-                "mv_bench/T_base_camera": T_base_camera.reshape(-1).tolist(),
-                "mv_bench/T_world_camera": (_world_from_base(base_pose) @ T_base_camera).reshape(-1).tolist(),
-                "mv_bench/depth_near": float(camera.get("depth_near", float("nan"))),
-                "mv_bench/depth_far": float(camera.get("depth_far", float("nan"))),
-            })
-            episodes_writer.append(row)
+            columns = _episode_columns(demo, T, fps, episode_index, index)
+            files.write_data(columns)
+            start = files.write_video(images)
+            per_episode = _episode_stats(images, columns, T, depth_far, running)
+            episodes.append(M.episode_row(episode_index, name, demo, task, T, index, fps, files.rolling, start,
+                                          per_episode, camera, IMAGE_KEY))
             index += T
     finally:
-        if writer is not None:
-            writer.close()
-        if video is not None:
-            video.close()
-        episodes_writer.close()
-
-    features[IMAGE_KEY]["info"] = probe(os.path.join(root, VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=0,
-                                                                            file_index=0)))
+        files.close()
+        episodes.close()
+    features[IMAGE_KEY]["info"] = probe(os.path.join(root, M.VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=0,
+                                                                              file_index=0)))
     stats = {}
     for key, acc in running.items():
         result = acc.result()
@@ -420,56 +377,13 @@ def _export(f, demos, env_args, mv_meta, root, progress) -> dict:
             result["count"] = np.array([total])
         stats[key] = S.to_json(result)
     info = {
-        "codebase_version": CODEBASE_VERSION,
-        "robot_type": env_kwargs.get("robots", "MVPanda"),
-        "total_episodes": len(demos),
-        "total_frames": total,
-        "total_tasks": 1,
-        "chunks_size": CHUNKS_SIZE,
-        "data_files_size_in_mb": DATA_FILE_MB,
-        "video_files_size_in_mb": VIDEO_FILE_MB,
-        "fps": fps,
-        "splits": {"train": f"0:{len(demos)}"},
-        "data_path": DATA_PATH,
-        "video_path": VIDEO_PATH,
+        "codebase_version": M.CODEBASE_VERSION, "robot_type": env_kwargs.get("robots", "MVPanda"),
+        "total_episodes": len(demos), "total_frames": total, "total_tasks": 1, "chunks_size": M.CHUNKS_SIZE,
+        "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": fps,
+        "splits": {"train": f"0:{len(demos)}"}, "data_path": M.DATA_PATH, "video_path": M.VIDEO_PATH,
         "features": features,
     }
-    os.makedirs(os.path.join(root, "meta"), exist_ok=True)
-    with open(os.path.join(root, "meta", "info.json"), "w") as fh:
-        json.dump(info, fh, indent=4)
-    with open(os.path.join(root, "meta", "stats.json"), "w") as fh:
-        json.dump(stats, fh, indent=4)
-    _write_tasks(os.path.join(root, "meta", "tasks.parquet"), [task])
+    M.write_meta(root, info, stats, [task])
     return {"episodes": len(demos), "frames": total, "image_error_bound": RGB_ROUND_TRIP_ERROR}
 
 
-class _EpisodeRows:
-    """``meta/episodes`` rows, written ``batch`` at a time (one row group each), so that
-    memory holds at most ``batch`` episodes' metadata."""
-
-    def __init__(self, path: str, batch: int = 256):
-        self.path, self.batch = path, batch
-        self.rows, self.writer = [], None
-
-    def append(self, row: dict) -> None:
-        self.rows.append(row)
-        if len(self.rows) >= self.batch:
-            self.flush()
-
-    def flush(self) -> None:
-        if not self.rows:
-            return
-        table = pa.Table.from_pylist(self.rows)
-        if self.writer is None:
-            os.makedirs(os.path.dirname(self.path), exist_ok=True)
-            self.writer = pq.ParquetWriter(self.path, table.schema)
-        else:
-            table = table.cast(self.writer.schema)
-        self.writer.write_table(table)
-        self.rows = []
-
-    def close(self) -> None:
-        self.flush()
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
