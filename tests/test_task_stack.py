@@ -98,7 +98,7 @@ def test_action_dim_horizon_and_block_observations():
     e = make("fixed", seed=0)
     obs = e.reset()
     assert e.action_dim == 7
-    assert e.horizon == 100 and e.success_hold_steps == 5
+    assert (e.demo_horizon, e.horizon) == (100, 150) and e.success_hold_steps == 5
     for name in ("blue_block", "green_block"):
         assert obs[f"{name}_pos"].shape == (3,) and obs[f"{name}_quat"].shape == (4,)
     assert MVStack.multiview_yaw_bounds == STACK_YAW_BOUNDS
