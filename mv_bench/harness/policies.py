@@ -56,8 +56,9 @@ POLICY_NAME = re.compile(r"[a-z][a-z0-9_]*")
 def _merge(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return copy.deepcopy(out)
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merge(out[key], value) if nested else copy.deepcopy(value)
+    return out
 
 
 def _entries(path: str, given) -> dict:
@@ -149,10 +150,12 @@ def _check_snapshot_ensemble(config: dict, epochs) -> None:
 
 def job_fields(name: str, settings: dict) -> dict:
     """The train job parameters of policy ``name`` beyond the view, demos and seed: its
-    trainer's settings, and for a policy other than :data:`DEFAULT_POLICY` its name
-    (``architecture``) and, when it is not ``mv-bench train``, its ``trainer`` (so the
-    default policy's parameters, and hashes, are what they were before the policy axis)."""
-    fields = {key: copy.deepcopy(settings[key]) for key in TRAINER_KEYS[settings["trainer"]]}
+    trainer's settings (``snapshot_ensemble`` only when there is one), and for a policy
+    other than :data:`DEFAULT_POLICY` its name (``architecture``) and, when it is not
+    ``mv-bench train``, its ``trainer``: a setting left at what a job did before it existed
+    adds no parameter, so those jobs' parameters and hashes stay as they were."""
+    fields = {key: copy.deepcopy(settings[key]) for key in TRAINER_KEYS[settings["trainer"]]
+              if not (key == "snapshot_ensemble" and settings[key] is None)}
     if name != DEFAULT_POLICY:
         fields["architecture"] = name
     if settings["trainer"] != "mv_bench":

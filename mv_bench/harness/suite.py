@@ -328,11 +328,9 @@ def expand(suite: Suite) -> list:
                         tparams = {"view": view, "demos": demos, "seed": seed, **policies.job_fields(name, settings)}
                         tjob = Job(id=f"train/{run_id(task, view, demos, seed, name)}", kind="train", task=task,
                                    params=tparams, deps=[cjob.id], cpus=1, gpus=float(spec["train"]["gpus"]))
-                        # no snapshot ensemble trains what a suite without the key trained: same hash
-                        hashed = {k: v for k, v in tparams.items()
-                                  if k != "config" and not (k == "snapshot_ensemble" and v is None)}
                         tjob.config_hash = config_hash({"kind": "train", "dep": cjob.config_hash,
-                                                        "config": configs[settings["config"]], **hashed})
+                                                        "config": configs[settings["config"]],
+                                                        **{k: v for k, v in tparams.items() if k != "config"}})
                         jobs.append(tjob)
                         jobs += _eval_jobs(spec, task, view, demos, seed, tjob, yaws, name)
     return jobs
